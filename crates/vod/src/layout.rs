@@ -57,6 +57,13 @@ impl VodLayout {
     pub fn pose(&self, frame: FrameId) -> PathBuf {
         self.file("lidar", "pose", frame, "json")
     }
+    /// `lidar/training/timestamps.txt` (optional; see [`crate::read_timestamps`]).
+    pub fn timestamps(&self) -> PathBuf {
+        self.root
+            .join("lidar")
+            .join("training")
+            .join("timestamps.txt")
+    }
     /// `lidar/training/label_2/<id>.txt` (the tracking-id release for val/test labels).
     pub fn label(&self, frame: FrameId) -> PathBuf {
         self.file("lidar", "label_2", frame, "txt")

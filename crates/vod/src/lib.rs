@@ -14,6 +14,7 @@ mod labels;
 mod layout;
 mod pointcloud;
 mod pose;
+mod timestamps;
 
 pub use calib::{read_calib, write_calib};
 pub use clips::{ClipRange, ClipSet, Split, builtin_cmflow_clips};
@@ -30,6 +31,7 @@ pub use pointcloud::{
     write_radar_bin,
 };
 pub use pose::{ClipPoses, FramePoses, read_clip_poses, read_pose, write_pose};
+pub use timestamps::{read_timestamps, write_timestamps};
 
 /// Result type of this crate.
 pub type Result<T> = std::result::Result<T, VodError>;
