@@ -57,6 +57,27 @@ impl OrientedBox {
         }
     }
 
+    /// The inverse of [`Self::from_camera_label`] with [`BoxCentre::BottomCentre`], for boxes
+    /// whose rotation is `R_sensor_lidar · Rz(ψ)` (upright in the LiDAR frame): the KITTI label
+    /// (bottom-centre location in camera coordinates, `rotation_y = −ψ − π/2`) that converts
+    /// back to this box. Returns `None` when `sensor_from_lidar_rotation` is singular.
+    pub fn to_camera_label(
+        &self,
+        camera_from_sensor: &Transform3,
+        sensor_from_lidar_rotation: &Mat3,
+    ) -> Option<CameraBox> {
+        let in_lidar = sensor_from_lidar_rotation.try_inverse()? * self.rotation;
+        let yaw = in_lidar[(1, 0)].atan2(in_lidar[(0, 0)]);
+        let bottom = self.centre - self.rotation.column(2) * (self.extent.z / 2.0);
+        Some(CameraBox {
+            h: self.extent.z,
+            w: self.extent.y,
+            l: self.extent.x,
+            location: camera_from_sensor.apply(&bottom),
+            rotation_y: -yaw - std::f64::consts::FRAC_PI_2,
+        })
+    }
+
     /// Inclusive point-in-box test: `|(p − c)·axis_k| ≤ extent_k / 2` for every axis.
     pub fn contains(&self, p: &Vec3) -> bool {
         let d = p - self.centre;
@@ -155,6 +176,29 @@ mod tests {
         );
         assert!(b.contains(&Vec3::new(10.0, 1.9, 0.0)));
         assert!(!b.contains(&Vec3::new(11.9, 0.0, 0.0)));
+    }
+
+    #[test]
+    fn camera_label_round_trip() {
+        let tilt = nalgebra::Rotation3::from_euler_angles(0.01, -0.02, 0.005).into_inner();
+        let sensor_from_camera = sensor_from_camera();
+        let b = OrientedBox {
+            centre: Vec3::new(12.0, -3.0, 0.2),
+            rotation: tilt * rot_z(0.8),
+            extent: Vec3::new(4.2, 1.8, 1.5),
+        };
+        let label = b
+            .to_camera_label(&sensor_from_camera.inverse(), &tilt)
+            .unwrap();
+        let back = OrientedBox::from_camera_label(
+            &label,
+            &sensor_from_camera,
+            &tilt,
+            BoxCentre::BottomCentre,
+        );
+        assert!((back.centre - b.centre).norm() < 1e-12);
+        assert!((back.rotation - b.rotation).abs().max() < 1e-12);
+        assert_eq!(back.extent, b.extent);
     }
 
     #[test]

@@ -1,1 +1,27 @@
+//! Frame-pair scene-flow samples (SPEC §1) and the sample store.
+//!
+//! `prepare` turns a View-of-Delft log into one sample per consecutive radar frame pair of
+//! each clip: the filtered clouds `pc1`, `pc2`, the ego transform `radar2_from_radar1`, and
+//! for val/test the ground-truth flow and motion mask from the annotated boxes. Samples are
+//! stored as one safetensors file each plus a `manifest.json` per split (format in
+//! `docs/sample-format.md`). Seeded resampling to a fixed point count lives here too.
 
+mod config;
+#[doc(hidden)]
+pub mod fixture;
+mod frame;
+mod pair;
+mod prepare;
+mod resample;
+mod sample;
+mod stats;
+mod store;
+
+pub use config::PrepareConfig;
+pub use frame::{RadarFrame, filter_radar_points, load_frame};
+pub use pair::build_sample;
+pub use prepare::{PrepareError, PrepareOptions, PrepareReport, Progress, prepare};
+pub use resample::{resample_indices, resample_sample, sample_rng};
+pub use sample::{Sample, SampleError, SampleInfo};
+pub use stats::{Distribution, SplitSummary};
+pub use store::{Manifest, ManifestEntry, SampleStore, SkippedPair};

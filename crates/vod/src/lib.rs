@@ -14,6 +14,7 @@ mod labels;
 mod layout;
 mod pointcloud;
 mod pose;
+pub mod rig;
 mod timestamps;
 
 pub use calib::{read_calib, write_calib};

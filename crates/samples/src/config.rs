@@ -1,0 +1,75 @@
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use cmflow_supervision::Compat;
+
+/// Every rule of sample preparation that a user may change, with SPEC's values as defaults.
+/// Written next to the store (`prepare.toml`) so a run can be repeated.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PrepareConfig {
+    /// `fixed` (default) or `official` (reproduce the official code's quirks, SPEC §11).
+    pub compat: Compat,
+    /// Height filter in the radar frame, metres, inclusive (SPEC §1.2).
+    pub z_min: f64,
+    pub z_max: f64,
+    /// A foreground point moves when its box flow differs from the rigid flow by more (m).
+    pub moving_threshold: f64,
+    /// Boxes with any in-box flow at least this long (m) are skipped (SPEC §1.4 sanity gate).
+    pub max_box_flow: f64,
+    /// Frame interval (s) when the log has no timestamps.
+    pub default_dt: f64,
+    /// Folder of val/test labels with track ids, relative to the root unless absolute.
+    /// Default: `lidar/training/label_2`.
+    pub label_dir: Option<PathBuf>,
+    /// Image size `[width, height]` to use when a frame has no camera image (the FoV filter
+    /// needs it). Default: read from each frame's JPEG.
+    pub image_size: Option<[u32; 2]>,
+}
+
+impl Default for PrepareConfig {
+    fn default() -> Self {
+        Self {
+            compat: Compat::Fixed,
+            z_min: -3.0,
+            z_max: 3.0,
+            moving_threshold: 0.05,
+            max_box_flow: 3.0,
+            default_dt: 0.1,
+            label_dir: None,
+            image_size: None,
+        }
+    }
+}
+
+impl PrepareConfig {
+    /// Checks the numbers for sense.
+    pub fn validate(&self) -> Result<(), String> {
+        let finite = [
+            self.z_min,
+            self.z_max,
+            self.moving_threshold,
+            self.max_box_flow,
+            self.default_dt,
+        ];
+        if finite.iter().any(|v| !v.is_finite()) {
+            return Err("configuration values must be finite".into());
+        }
+        if self.z_min > self.z_max {
+            return Err(format!(
+                "z_min {} is above z_max {}",
+                self.z_min, self.z_max
+            ));
+        }
+        if self.moving_threshold < 0.0 || self.max_box_flow <= 0.0 || self.default_dt <= 0.0 {
+            return Err("moving_threshold must be ≥ 0; max_box_flow and default_dt > 0".into());
+        }
+        if let Some([w, h]) = self.image_size {
+            if w == 0 || h == 0 {
+                return Err("image_size must be positive".into());
+            }
+        }
+        Ok(())
+    }
+}

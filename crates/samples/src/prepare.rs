@@ -1,0 +1,352 @@
+//! `prepare`: a VoD log → the sample store, clips in parallel, resumable.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::PathBuf;
+
+use rayon::prelude::*;
+
+use cmflow_supervision::BoxFlowStats;
+use cmflow_vod::{
+    ClipRange, ClipSet, FrameId, Split, VodError, VodLayout, frame_name, read_clip_poses,
+    read_timestamps,
+};
+
+use crate::frame::{FrameRequest, RadarFrame, load_frame};
+use crate::pair::{BoxUse, build_sample};
+use crate::store::{FORMAT, VERSION};
+use crate::{
+    Manifest, ManifestEntry, PrepareConfig, Sample, SampleError, SampleStore, SkippedPair,
+    SplitSummary,
+};
+
+/// Why `prepare` stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum PrepareError {
+    #[error(transparent)]
+    Vod(#[from] VodError),
+    #[error(transparent)]
+    Sample(#[from] SampleError),
+    #[error("invalid configuration: {0}")]
+    Config(String),
+    #[error(
+        "{store}: this store was prepared with a different configuration (see its prepare.toml); \
+         use another --out, or delete the store to start over"
+    )]
+    ConfigMismatch { store: PathBuf },
+    #[error(
+        "the {split} split has {pairs} pairs but not a single moving point: its ground truth is \
+         unusable for scene-flow evaluation. Check that the labels carry track ids that persist \
+         across frames (VoD's tracking release), that the poses are right, and the label folder \
+         (label_dir). This is the failure of the official preprocessing reported as CMFlow issue #16."
+    )]
+    NoMovingPoints { split: Split, pairs: usize },
+}
+
+/// What to prepare.
+#[derive(Clone, Debug)]
+pub struct PrepareOptions {
+    /// The VoD root.
+    pub root: PathBuf,
+    /// The store folder to create or complete.
+    pub store: PathBuf,
+    pub splits: Vec<Split>,
+    pub clips: ClipSet,
+    /// `label_track_pre`-style folder of LiDAR tracks (`<clip>/<frame>.txt`) for the train split.
+    pub tracks: Option<PathBuf>,
+    pub config: PrepareConfig,
+}
+
+/// Progress events, for a progress bar.
+#[derive(Clone, Copy, Debug)]
+pub enum Progress {
+    /// Work starts on `pairs` pairs in total.
+    Start { pairs: usize },
+    /// One more pair is finished (written, reused from a previous run, or skipped).
+    Pair,
+}
+
+/// What `prepare` did, per split.
+#[derive(Clone, Debug)]
+pub struct PrepareReport {
+    pub summaries: Vec<SplitSummary>,
+    /// Samples written by this run and samples found from an earlier run.
+    pub written: usize,
+    pub reused: usize,
+    /// Box statistics of this run (boxes whose track id is absent in the next frame etc.).
+    pub boxes: BoxFlowStats,
+    /// Points dropped for NaN/inf coordinates in the frames this run read.
+    pub dropped_non_finite: usize,
+    /// Whether pair intervals came from timestamps.
+    pub timestamps: bool,
+}
+
+#[derive(Default)]
+struct ClipOutcome {
+    entries: Vec<ManifestEntry>,
+    skipped: Vec<SkippedPair>,
+    written: usize,
+    reused: usize,
+    boxes: BoxFlowStats,
+    dropped_non_finite: usize,
+}
+
+struct Job<'a> {
+    layout: &'a VodLayout,
+    store: &'a SampleStore,
+    options: &'a PrepareOptions,
+    timestamps: Option<&'a BTreeMap<FrameId, f64>>,
+    progress: &'a (dyn Fn(Progress) + Sync),
+}
+
+/// Runs the preparation. Every sample file is written atomically and finished samples are
+/// reused on a rerun, so an interrupted run can simply be started again. A labelled split
+/// without a single moving point is an error (after its manifest is written).
+pub fn prepare(
+    options: &PrepareOptions,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<PrepareReport, PrepareError> {
+    options.config.validate().map_err(PrepareError::Config)?;
+    let layout = VodLayout::new(&options.root);
+    let store = SampleStore::new(&options.store);
+    claim_store(&store, &options.config)?;
+    let timestamps = load_timestamps(&layout)?;
+    let total = options
+        .splits
+        .iter()
+        .flat_map(|s| options.clips.clips_of(*s))
+        .map(|(_, r)| r.pairs())
+        .sum();
+    progress(Progress::Start { pairs: total });
+    let job = Job {
+        layout: &layout,
+        store: &store,
+        options,
+        timestamps: timestamps.as_ref(),
+        progress,
+    };
+    let mut report = PrepareReport {
+        summaries: Vec::new(),
+        written: 0,
+        reused: 0,
+        boxes: BoxFlowStats::default(),
+        dropped_non_finite: 0,
+        timestamps: timestamps.is_some(),
+    };
+    let mut failure = None;
+    for &split in &options.splits {
+        let clips = options.clips.clips_of(split);
+        let outcomes = clips
+            .par_iter()
+            .map(|(name, range)| job.clip(split, name, *range))
+            .collect::<Result<Vec<_>, _>>()?;
+        let mut entries = Vec::new();
+        let mut skipped = Vec::new();
+        for o in outcomes {
+            entries.extend(o.entries);
+            skipped.extend(o.skipped);
+            report.written += o.written;
+            report.reused += o.reused;
+            report.boxes += o.boxes;
+            report.dropped_non_finite += o.dropped_non_finite;
+        }
+        let summary = SplitSummary::from_entries(split, &entries, skipped.len());
+        store.write_manifest(&Manifest {
+            format: FORMAT.into(),
+            version: VERSION,
+            split,
+            source: options.root.display().to_string(),
+            config: options.config.clone(),
+            summary: summary.clone(),
+            samples: entries,
+            skipped,
+        })?;
+        if split.is_labelled()
+            && summary.pairs > 0
+            && summary.moving_points == 0
+            && failure.is_none()
+        {
+            failure = Some(PrepareError::NoMovingPoints {
+                split,
+                pairs: summary.pairs,
+            });
+        }
+        report.summaries.push(summary);
+    }
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(report),
+    }
+}
+
+/// Writes the resolved configuration next to the store, or checks that an existing store was
+/// made with the same one (a resumed run must not mix configurations).
+fn claim_store(store: &SampleStore, config: &PrepareConfig) -> Result<(), PrepareError> {
+    let text = toml::to_string(config).map_err(|e| PrepareError::Config(e.to_string()))?;
+    let path = store.config_path();
+    match std::fs::read_to_string(&path) {
+        Ok(existing) => {
+            let existing: PrepareConfig =
+                toml::from_str(&existing).map_err(|_| PrepareError::ConfigMismatch {
+                    store: store.root().to_owned(),
+                })?;
+            if &existing != config {
+                return Err(PrepareError::ConfigMismatch {
+                    store: store.root().to_owned(),
+                });
+            }
+            Ok(())
+        }
+        Err(_) => Ok(cmflow_vod::write_atomic(&path, text.as_bytes())?),
+    }
+}
+
+fn load_timestamps(layout: &VodLayout) -> Result<Option<BTreeMap<FrameId, f64>>, VodError> {
+    match read_timestamps(&layout.timestamps()) {
+        Ok(t) => {
+            tracing::info!("pair intervals from {}", layout.timestamps().display());
+            Ok(Some(t))
+        }
+        Err(e) if e.is_missing() => {
+            tracing::info!("no timestamps file; pair intervals use the configured default dt");
+            Ok(None)
+        }
+        Err(e) => Err(e),
+    }
+}
+
+impl Job<'_> {
+    fn box_use(&self, split: Split) -> BoxUse {
+        match (split.is_labelled(), &self.options.tracks) {
+            (true, _) => BoxUse::GroundTruth,
+            (false, Some(_)) => BoxUse::Tracks,
+            (false, None) => BoxUse::None,
+        }
+    }
+
+    fn label_path(&self, split: Split, clip: &str, frame: FrameId) -> Option<PathBuf> {
+        let file = format!("{}.txt", frame_name(frame));
+        match self.box_use(split) {
+            BoxUse::None => None,
+            BoxUse::Tracks => self
+                .options
+                .tracks
+                .as_ref()
+                .map(|t| t.join(clip).join(file)),
+            BoxUse::GroundTruth => Some(match &self.options.config.label_dir {
+                Some(dir) if dir.is_absolute() => dir.join(file),
+                Some(dir) => self.layout.root().join(dir).join(file),
+                None => self.layout.label(frame),
+            }),
+        }
+    }
+
+    fn dt(&self, f1: FrameId, f2: FrameId) -> f64 {
+        let default = self.options.config.default_dt;
+        let Some(times) = self.timestamps else {
+            return default;
+        };
+        match (times.get(&f1), times.get(&f2)) {
+            (Some(t1), Some(t2)) if t2 > t1 => t2 - t1,
+            _ => {
+                tracing::warn!(
+                    "no increasing timestamps for frames {}–{}; using dt = {default} s",
+                    frame_name(f1),
+                    frame_name(f2)
+                );
+                default
+            }
+        }
+    }
+
+    fn clip(
+        &self,
+        split: Split,
+        clip: &str,
+        range: ClipRange,
+    ) -> Result<ClipOutcome, PrepareError> {
+        let frames = range.frames();
+        let mut outcome = ClipOutcome::default();
+        // Reuse finished samples; only the frames of missing pairs are read.
+        let mut todo = Vec::new();
+        for i in 0..frames.len().saturating_sub(1) {
+            let (f1, f2) = (frames[i], frames[i + 1]);
+            let path = self.store.sample_path(split, clip, f1, f2);
+            if path.is_file() {
+                match Sample::read(&path) {
+                    Ok(sample) => {
+                        outcome.entries.push(ManifestEntry::of(
+                            &sample,
+                            SampleStore::relative_sample_path(clip, f1, f2),
+                        ));
+                        outcome.reused += 1;
+                        (self.progress)(Progress::Pair);
+                        continue;
+                    }
+                    Err(e) => tracing::warn!("{e}; rebuilding it"),
+                }
+            }
+            todo.push(i);
+        }
+        if todo.is_empty() {
+            return Ok(outcome);
+        }
+        let poses = read_clip_poses(self.layout, &frames)?;
+        let needed: BTreeSet<usize> = todo.iter().flat_map(|&i| [i, i + 1]).collect();
+        let loaded: BTreeMap<usize, RadarFrame> = needed
+            .par_iter()
+            .map(|&i| {
+                let req = FrameRequest {
+                    frame: frames[i],
+                    odom_from_camera: poses.odom_from_camera[i],
+                    pose_filled: poses.is_filled(i),
+                    label_path: self.label_path(split, clip, frames[i]),
+                    labels_required: split.is_labelled(),
+                    time: self.timestamps.and_then(|t| t.get(&frames[i]).copied()),
+                    config: &self.options.config,
+                };
+                load_frame(self.layout, &req).map(|f| (i, f))
+            })
+            .collect::<Result<_, _>>()?;
+        outcome.dropped_non_finite = loaded.values().map(|f| f.dropped_non_finite).sum();
+        let built: Vec<(usize, Option<Sample>, BoxFlowStats)> = todo
+            .par_iter()
+            .map(|&i| {
+                let (f1, f2) = (&loaded[&i], &loaded[&(i + 1)]);
+                let dt = self.dt(f1.frame, f2.frame);
+                let (sample, stats) =
+                    build_sample(clip, f1, f2, dt, self.box_use(split), &self.options.config);
+                (i, sample, stats)
+            })
+            .collect();
+        for (i, sample, stats) in built {
+            let (f1, f2) = (frames[i], frames[i + 1]);
+            outcome.boxes += stats;
+            match sample {
+                Some(sample) => {
+                    sample.write(&self.store.sample_path(split, clip, f1, f2))?;
+                    outcome.entries.push(ManifestEntry::of(
+                        &sample,
+                        SampleStore::relative_sample_path(clip, f1, f2),
+                    ));
+                    outcome.written += 1;
+                }
+                None => {
+                    tracing::warn!(
+                        "{clip} {}–{}: a cloud is empty after the FoV and height filter; pair skipped",
+                        frame_name(f1),
+                        frame_name(f2)
+                    );
+                    outcome.skipped.push(SkippedPair {
+                        clip: clip.to_owned(),
+                        frame1: f1,
+                        frame2: f2,
+                        reason: "empty cloud after filtering".into(),
+                    });
+                }
+            }
+            (self.progress)(Progress::Pair);
+        }
+        outcome.entries.sort_by_key(|e| e.frame1);
+        Ok(outcome)
+    }
+}
