@@ -1,1 +1,53 @@
-fn main() {}
+//! `cmflow`: learn 4D-radar scene flow from the sensors that ride along. This binary only
+//! parses flags and calls the library crates.
+
+mod commands;
+mod logging;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "cmflow",
+    version,
+    about = "4D radar scene flow with cross-modal supervision (CMFlow)"
+)]
+struct Cli {
+    /// Worker threads (default: all cores).
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Turn a View-of-Delft log into a store of frame-pair samples.
+    Prepare(commands::prepare::Args),
+    /// Print the statistics of a sample store.
+    Inspect(commands::inspect::Args),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    logging::init();
+    if let Some(n) = cli.threads
+        && let Err(e) = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+    {
+        tracing::warn!("cannot set {n} threads: {e}");
+    }
+    let result = match cli.command {
+        Command::Prepare(args) => commands::prepare::run(args),
+        Command::Inspect(args) => commands::inspect::run(args),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            logging::clear_progress();
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -66,7 +66,7 @@ impl Calibration {
     /// Projects a point given in rectified camera coordinates.
     pub fn project_rect(&self, q: &Vec3) -> Option<Pixel> {
         let h = self.p2 * Vector4::new(q.x, q.y, q.z, 1.0);
-        if !(h.z > 0.0) {
+        if h.z.is_nan() || h.z <= 0.0 {
             return None;
         }
         let pixel = Pixel {

@@ -43,7 +43,11 @@ pub fn weighted_kabsch(
         return Err(KabschError::Empty);
     }
     let total: f64 = weights.iter().sum();
-    if weights.iter().any(|w| !w.is_finite() || *w < 0.0) || !(total > 0.0) || !total.is_finite() {
+    if weights.iter().any(|w| !w.is_finite() || *w < 0.0)
+        || total.is_nan()
+        || total <= 0.0
+        || !total.is_finite()
+    {
         return Err(KabschError::BadWeights);
     }
     if src

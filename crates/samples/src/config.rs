@@ -65,10 +65,10 @@ impl PrepareConfig {
         if self.moving_threshold < 0.0 || self.max_box_flow <= 0.0 || self.default_dt <= 0.0 {
             return Err("moving_threshold must be ≥ 0; max_box_flow and default_dt > 0".into());
         }
-        if let Some([w, h]) = self.image_size {
-            if w == 0 || h == 0 {
-                return Err("image_size must be positive".into());
-            }
+        if let Some([w, h]) = self.image_size
+            && (w == 0 || h == 0)
+        {
+            return Err("image_size must be positive".into());
         }
         Ok(())
     }

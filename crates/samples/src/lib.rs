@@ -9,8 +9,8 @@
 mod config;
 #[doc(hidden)]
 pub mod fixture;
-mod frame;
-mod pair;
+pub mod frame;
+pub mod pair;
 mod prepare;
 mod resample;
 mod sample;

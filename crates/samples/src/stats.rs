@@ -92,7 +92,13 @@ impl std::fmt::Display for SplitSummary {
         write!(
             f,
             "{:<5} {:>3} clips {:>6} pairs   points/frame min {} median {} max {} (mean {:.1})",
-            self.split, self.clips, self.pairs, p.min, p.median, p.max, p.mean
+            self.split.name(),
+            self.clips,
+            self.pairs,
+            p.min,
+            p.median,
+            p.max,
+            p.mean
         )?;
         match self.moving_fraction {
             Some(m) => write!(

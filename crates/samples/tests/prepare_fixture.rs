@@ -231,7 +231,8 @@ fn no_moving_points_in_a_labelled_split_fails_loudly() {
 fn bad_input_gives_errors_that_name_the_file() {
     let fx = two_frames();
     let dir = tempfile::tempdir().unwrap();
-    let cases: [(&str, fn(&VodLayout)); 5] = [
+    type Damage = fn(&VodLayout);
+    let cases: [(&str, Damage); 5] = [
         ("truncated", |l| {
             std::fs::write(l.radar_scan(101), [0u8; 29]).unwrap()
         }),

@@ -50,6 +50,10 @@ pub struct BoxFlowStats {
     pub gated: usize,
     /// Boxes accepted with at least one point inside.
     pub accepted: usize,
+    /// Frame-1 boxes whose track id is shared with another box of the same frame: matching by
+    /// id is then ambiguous (the first match is used, as the official code does). Labels
+    /// without real track ids (VoD's plain release puts 0/1 there) show up here.
+    pub duplicate_ids: usize,
 }
 
 impl std::ops::AddAssign for BoxFlowStats {
@@ -58,6 +62,7 @@ impl std::ops::AddAssign for BoxFlowStats {
         self.unmatched += o.unmatched;
         self.gated += o.gated;
         self.accepted += o.accepted;
+        self.duplicate_ids += o.duplicate_ids;
     }
 }
 
@@ -81,6 +86,18 @@ pub fn box_flow(
     };
     let mut stats = BoxFlowStats {
         boxes: frame1.labels.len(),
+        duplicate_ids: frame1
+            .labels
+            .iter()
+            .filter(|a| {
+                frame1
+                    .labels
+                    .iter()
+                    .filter(|b| b.track_id == a.track_id)
+                    .count()
+                    > 1
+            })
+            .count(),
         ..Default::default()
     };
     for label in frame1.labels {
@@ -100,7 +117,11 @@ pub fn box_flow(
             .iter()
             .map(|&i| motion.apply(&points[i]) - points[i])
             .collect();
-        if flows.iter().any(|f| !(f.norm() < max_flow)) {
+        // NaN flows fail the gate too.
+        if flows
+            .iter()
+            .any(|f| f.norm().is_nan() || f.norm() >= max_flow)
+        {
             stats.gated += 1;
             continue;
         }
@@ -116,4 +137,96 @@ pub fn box_flow(
         }
     }
     (out, stats)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cmflow_vod::ObjectClass;
+
+    /// A label whose camera frame equals the radar frame (identity transforms): location is the
+    /// bottom centre, rotation_y = −π/2 means yaw 0.
+    fn label(track_id: i64, x: f64, y: f64) -> ObjectLabel {
+        ObjectLabel {
+            class: ObjectClass::Car,
+            track_id,
+            truncated: 0.0,
+            occluded: 0.0,
+            alpha: 0.0,
+            bbox: [0.0; 4],
+            h: 2.0,
+            w: 2.0,
+            l: 2.0,
+            location: [x, y, 0.0],
+            rotation_y: -std::f64::consts::FRAC_PI_2,
+            score: 0.7,
+        }
+    }
+
+    fn frame(labels: &[ObjectLabel]) -> FrameBoxes<'_> {
+        FrameBoxes {
+            labels,
+            radar_from_camera: Transform3::identity(),
+            radar_from_lidar_rotation: Mat3::identity(),
+        }
+    }
+
+    #[test]
+    fn translation_gate_and_matching() {
+        let points = [
+            Vec3::new(10.0, 0.0, 1.0),
+            Vec3::new(20.0, 0.0, 1.0),
+            Vec3::new(30.0, 0.0, 1.0),
+            Vec3::new(50.0, 0.0, 1.0),
+        ];
+        let l1 = [
+            label(1, 10.0, 0.0),
+            label(2, 20.0, 0.0),
+            label(3, 30.0, 0.0),
+        ];
+        // Track 1 moves 0.5 m, track 2 jumps 4 m (gated), track 3 vanishes.
+        let l2 = [label(2, 24.0, 0.0), label(1, 10.5, 0.0)];
+        let (flow, stats) = box_flow(
+            &points,
+            &frame(&l1),
+            &frame(&l2),
+            BoxCentre::BottomCentre,
+            3.0,
+        );
+        assert_eq!(
+            stats,
+            BoxFlowStats {
+                boxes: 3,
+                unmatched: 1,
+                gated: 1,
+                accepted: 1,
+                duplicate_ids: 0
+            }
+        );
+        assert!((flow.flow[0] - Vec3::new(0.5, 0.0, 0.0)).norm() < 1e-12);
+        assert_eq!(flow.foreground, [true, false, false, false]);
+        assert_eq!(flow.score[0], 0.7);
+        assert_eq!(flow.track_id, [1, -1, -1, -1]);
+    }
+
+    #[test]
+    fn overlapping_boxes_last_wins_and_duplicates_are_counted() {
+        let points = [Vec3::new(10.0, 0.0, 1.0)];
+        let l1 = [
+            label(1, 10.0, 0.0),
+            label(2, 10.2, 0.0),
+            label(2, 40.0, 0.0),
+        ];
+        let l2 = [label(1, 10.5, 0.0), label(2, 10.0, 0.0)];
+        let (flow, stats) = box_flow(
+            &points,
+            &frame(&l1),
+            &frame(&l2),
+            BoxCentre::BottomCentre,
+            3.0,
+        );
+        assert_eq!(flow.track_id[0], 2);
+        assert!((flow.flow[0] - Vec3::new(-0.2, 0.0, 0.0)).norm() < 1e-12);
+        assert_eq!(stats.duplicate_ids, 2);
+    }
 }

@@ -168,7 +168,7 @@ impl ClipSet {
             .iter()
             .filter_map(|n| self.clips.get(n).map(|r| (n.clone(), *r)))
             .collect();
-        out.sort_by(|a, b| natural_key(&a.0).cmp(&natural_key(&b.0)));
+        out.sort_by_key(|(name, _)| natural_key(name));
         out
     }
 

@@ -198,14 +198,14 @@ pub fn read_labels(path: &Path) -> Result<Vec<ObjectLabel>> {
             continue;
         }
         let (label, _) = parse_label_line(line).map_err(|m| VodError::line(path, i + 1, m))?;
-        if let ObjectClass::Other(name) = &label.class {
-            if unknown.insert(name.clone()) {
-                tracing::warn!(
-                    "{}:{}: unknown class {name:?}, kept as foreground",
-                    path.display(),
-                    i + 1
-                );
-            }
+        if let ObjectClass::Other(name) = &label.class
+            && unknown.insert(name.clone())
+        {
+            tracing::warn!(
+                "{}:{}: unknown class {name:?}, kept as foreground",
+                path.display(),
+                i + 1
+            );
         }
         labels.push(label);
     }

@@ -1,0 +1,85 @@
+//! The `cmflow` binary end to end on a hand-made layout.
+
+use std::process::Command;
+
+use cmflow_samples::fixture;
+
+fn cmflow(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_cmflow"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn prepare_then_inspect() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("vod");
+    fixture::write_layout(&root, &fixture::drive(0, 10, 3, 150, 1), true).unwrap();
+    fixture::split_file(
+        &root,
+        &[
+            ("a", 0, 3, "train"),
+            ("b", 4, 6, "val"),
+            ("c", 7, 9, "test"),
+        ],
+    )
+    .unwrap();
+    let store = dir.path().join("store");
+    let out = cmflow(&[
+        "prepare",
+        "--root",
+        root.to_str().unwrap(),
+        "--out",
+        store.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("7 samples written"), "{stdout}");
+    assert!(
+        stdout.contains("test") && stdout.contains("moving"),
+        "{stdout}"
+    );
+    assert!(store.join("prepare.toml").is_file());
+
+    let out = cmflow(&["inspect", store.to_str().unwrap(), "--verify", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let summaries: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let pairs: Vec<u64> = summaries
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s["pairs"].as_u64().unwrap())
+        .collect();
+    assert_eq!(pairs, [3, 2, 2]);
+    assert!(summaries[2]["moving_fraction"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn errors_are_reported_without_panicking() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = cmflow(&[
+        "prepare",
+        "--root",
+        dir.path().join("nope").to_str().unwrap(),
+        "--out",
+        "x",
+    ]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("error:") && stderr.contains("nope") && !stderr.contains("panicked"),
+        "{stderr}"
+    );
+    let out = cmflow(&["inspect", dir.path().to_str().unwrap()]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("no split manifest"));
+}
