@@ -324,3 +324,63 @@ fn rerun_resumes_and_rejects_a_changed_config() {
         Err(PrepareError::ConfigMismatch { .. })
     ));
 }
+
+#[test]
+fn train_split_with_lidar_tracks_stores_foreground_labels() {
+    let fx = two_frames();
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("vod");
+    fixture::write_layout(&root, &fx.frames, false).unwrap();
+    let clips = fixture::split_file(&root, &[("c", 100, 101, "train")]).unwrap();
+    // The annotated boxes rewritten as AB3DMOT tracks (17 columns, score 0.6), in
+    // label_track_pre's CLIP/FRAME.txt layout.
+    let tracks = dir.path().join("tracks");
+    for frame in [100, 101] {
+        let mut labels = cmflow_vod::read_labels(&VodLayout::new(&root).label(frame)).unwrap();
+        for l in &mut labels {
+            l.score = 0.6;
+            l.truncated = -1.0;
+        }
+        let path = tracks.join("c").join(format!("{frame:05}.txt"));
+        cmflow_vod::write_labels(&path, &labels, cmflow_vod::LabelColumns::Ab3dmot).unwrap();
+    }
+    let store = dir.path().join("store");
+    let mut opts = options(&root, &store, clips, Compat::Fixed);
+    opts.splits = vec![Split::Train];
+    opts.tracks = Some(tracks.clone());
+    prepare(&opts, &quiet).unwrap();
+    let sample =
+        Sample::read(&SampleStore::new(&store).sample_path(Split::Train, "c", 100, 101)).unwrap();
+    assert!(
+        sample.gt_flow.is_none() && sample.gt_static.is_none(),
+        "train has no ground truth"
+    );
+    let fg = sample.fg_mask.as_ref().unwrap();
+    let score = sample.fg_score.as_ref().unwrap();
+    let in_tracked_boxes: Vec<usize> = fx
+        .lower
+        .iter()
+        .chain(&fx.upper)
+        .chain(&fx.parked)
+        .copied()
+        .collect();
+    for i in 0..sample.pc1.len() {
+        assert_eq!(fg[i] == 1, in_tracked_boxes.contains(&i), "point {i}");
+        assert_eq!(score[i], if fg[i] == 1 { 0.6 } else { 0.0 });
+    }
+    let box_flow = fx.ego[1].inverse() * fx.car_motion_odom * fx.ego[0];
+    let p = v(&sample.pc1[fx.upper[0]]);
+    assert!(
+        (v(&sample.fg_flow.as_ref().unwrap()[fx.upper[0]]) - (box_flow.apply(&p) - p)).norm()
+            < 1e-5
+    );
+
+    // A frame without a track file has no objects (tracks are optional per frame).
+    std::fs::remove_file(tracks.join("c/00101.txt")).unwrap();
+    let store2 = dir.path().join("store2");
+    opts.store = store2.clone();
+    prepare(&opts, &quiet).unwrap();
+    let sample =
+        Sample::read(&SampleStore::new(&store2).sample_path(Split::Train, "c", 100, 101)).unwrap();
+    assert!(sample.fg_mask.unwrap().iter().all(|m| *m == 0));
+}
