@@ -1,14 +1,19 @@
 //! Per-point labels for radar frame pairs.
 //!
-//! Now: the box flow of SPEC §1.4 (points inside a tracked box follow the box's rigid motion)
-//! and the ground-truth flow and motion mask of §1.5 built on it. The same box flow turns
-//! LiDAR tracks into the train split's foreground pseudo labels; the odometer, the LiDAR
-//! detector/tracker and the camera optical flow come with the cross-modal supervision work.
+//! - the box flow of SPEC §1.4 (points inside a tracked box follow the box's rigid motion),
+//!   for the ground-truth flow and motion mask of §1.5 and for the train split's LiDAR
+//!   foreground pseudo labels (S^fg, F^fg);
+//! - the pseudo motion labels of §3.6: radial-velocity S^v (odometer), LiDAR S^l, fused S.
 
 mod box_flow;
 mod compat;
 mod ground_truth;
+mod motion_labels;
 
 pub use box_flow::{BoxFlow, BoxFlowStats, FrameBoxes, box_flow};
 pub use compat::Compat;
 pub use ground_truth::{GroundTruth, ground_truth, rigid_flow};
+pub use motion_labels::{
+    MotionLabelParams, MotionLabels, ego_radial_velocity, lidar_moving, motion_labels,
+    radial_velocity_static,
+};
