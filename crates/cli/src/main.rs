@@ -22,6 +22,10 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The whole chain on simulated data: simulate, prepare, statistics and pictures.
+    Demo(commands::demo::Args),
+    /// Simulate a multi-sensor drive and write it in the View-of-Delft layout with exact ground truth.
+    Simulate(commands::simulate::Args),
     /// Turn a View-of-Delft log into a store of frame-pair samples.
     Prepare(commands::prepare::Args),
     /// Print the statistics of a sample store.
@@ -39,6 +43,8 @@ fn main() -> std::process::ExitCode {
         tracing::warn!("cannot set {n} threads: {e}");
     }
     let result = match cli.command {
+        Command::Demo(args) => commands::demo::run(args),
+        Command::Simulate(args) => commands::simulate::run(args),
         Command::Prepare(args) => commands::prepare::run(args),
         Command::Inspect(args) => commands::inspect::run(args),
     };

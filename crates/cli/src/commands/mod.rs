@@ -1,5 +1,7 @@
+pub mod demo;
 pub mod inspect;
 pub mod prepare;
+pub mod simulate;
 
 use std::path::Path;
 

@@ -1,0 +1,73 @@
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+use cmflow_sim::{Preset, SimConfig, SimSummary, simulate};
+
+use crate::logging;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Size of the log: tiny (seconds, for tests), demo (minutes of training data), vod-like (full rig).
+    #[arg(long, default_value = "demo")]
+    preset: Preset,
+    /// Seed of every random choice; the same seed gives byte-identical output.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Output folder (the VoD root to give `cmflow prepare --root`).
+    #[arg(long)]
+    out: PathBuf,
+    /// TOML overriding any knob of the preset (see crates/sim/README.md); the resolved config
+    /// is written to OUT/sim_config.toml.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Print the radar statistics (points per frame, range histogram, moving and ghost fractions).
+    #[arg(long)]
+    stats: bool,
+    /// Also draw the pictures of this frame (BEV, camera with radar points, optical flow) into OUT/preview.
+    #[arg(long)]
+    preview: Option<u32>,
+}
+
+/// Resolves the preset and an optional override file.
+pub fn resolve_config(
+    preset: Preset,
+    seed: u64,
+    config: Option<&Path>,
+) -> anyhow::Result<SimConfig> {
+    let base = SimConfig::preset(preset, seed);
+    Ok(match config {
+        Some(path) => base.merged_with_file(path)?,
+        None => base,
+    })
+}
+
+/// Runs the simulator with a progress bar.
+pub fn run_simulation(config: &SimConfig, out: &Path) -> anyhow::Result<SimSummary> {
+    let bar = logging::progress_bar(config.total_frames() as u64, "simulate");
+    let result = simulate(config, out, &|done, _| bar.set_position(done as u64));
+    logging::clear_progress();
+    result.with_context(|| format!("simulate into {}", out.display()))
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let config = resolve_config(args.preset, args.seed, args.config.as_deref())?;
+    let summary = run_simulation(&config, &args.out)?;
+    if args.stats {
+        println!("{summary}");
+    } else {
+        println!(
+            "{}: {} clips, {} frames in {:.1} s (split file {}; `--stats` for radar statistics)",
+            args.out.display(),
+            summary.clips,
+            summary.frames,
+            summary.seconds,
+            args.out.join(cmflow_sim::SPLIT_FILE).display()
+        );
+    }
+    if let Some(frame) = args.preview {
+        let files = cmflow_sim::write_preview(&args.out, frame, &args.out.join("preview"))?;
+        println!("pictures: {}", files.bev.display());
+    }
+    Ok(())
+}
