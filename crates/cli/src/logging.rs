@@ -11,8 +11,7 @@ static ACTIVE_BAR: Mutex<Option<ProgressBar>> = Mutex::new(None);
 
 /// Installs the subscriber: `RUST_LOG` wins, else `info` for cmflow's crates.
 pub fn init() {
-    let filter =
-        EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("warn,cmflow=info"));
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("warn,cmflow=info"));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_target(false)

@@ -30,15 +30,17 @@ enum Command {
     Prepare(commands::prepare::Args),
     /// Print the statistics of a sample store.
     Inspect(commands::inspect::Args),
+    /// Track 3D detections of one sequence (AB3DMOT-class tracker); KITTI tracking output.
+    Track(commands::track::Args),
+    /// Dense optical flow between two images (pure-Rust DIS + variational refinement).
+    Optflow(commands::optflow::Args),
 }
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     logging::init();
     if let Some(n) = cli.threads
-        && let Err(e) = rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global()
+        && let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global()
     {
         tracing::warn!("cannot set {n} threads: {e}");
     }
@@ -47,6 +49,8 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(args) => commands::simulate::run(args),
         Command::Prepare(args) => commands::prepare::run(args),
         Command::Inspect(args) => commands::inspect::run(args),
+        Command::Track(args) => commands::track::run(args),
+        Command::Optflow(args) => commands::optflow::run(args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

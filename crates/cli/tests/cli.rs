@@ -5,10 +5,7 @@ use std::process::Command;
 use cmflow_samples::fixture;
 
 fn cmflow(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_cmflow"))
-        .args(args)
-        .output()
-        .unwrap()
+    Command::new(env!("CARGO_BIN_EXE_cmflow")).args(args).output().unwrap()
 }
 
 #[test]
@@ -16,15 +13,7 @@ fn prepare_then_inspect() {
     let dir = tempfile::tempdir().unwrap();
     let root = dir.path().join("vod");
     fixture::write_layout(&root, &fixture::drive(0, 10, 3, 150, 1), true).unwrap();
-    fixture::split_file(
-        &root,
-        &[
-            ("a", 0, 3, "train"),
-            ("b", 4, 6, "val"),
-            ("c", 7, 9, "test"),
-        ],
-    )
-    .unwrap();
+    fixture::split_file(&root, &[("a", 0, 3, "train"), ("b", 4, 6, "val"), ("c", 7, 9, "test")]).unwrap();
     let store = dir.path().join("store");
     let out = cmflow(&[
         "prepare",
@@ -40,18 +29,11 @@ fn prepare_then_inspect() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.contains("7 samples written"), "{stdout}");
-    assert!(
-        stdout.contains("test") && stdout.contains("moving"),
-        "{stdout}"
-    );
+    assert!(stdout.contains("test") && stdout.contains("moving"), "{stdout}");
     assert!(store.join("prepare.toml").is_file());
 
     let out = cmflow(&["inspect", store.to_str().unwrap(), "--verify", "--json"]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let summaries: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let pairs: Vec<u64> = summaries
         .as_array()

@@ -44,8 +44,7 @@ impl OrientedBox {
         sensor_from_lidar_rotation: &Mat3,
         centre: BoxCentre,
     ) -> Self {
-        let rotation =
-            sensor_from_lidar_rotation * rot_z(-(label.rotation_y + std::f64::consts::FRAC_PI_2));
+        let rotation = sensor_from_lidar_rotation * rot_z(-(label.rotation_y + std::f64::consts::FRAC_PI_2));
         let mut c = sensor_from_camera.apply(&label.location);
         if centre == BoxCentre::BottomCentre {
             c += rotation.column(2) * (label.h / 2.0);
@@ -128,11 +127,7 @@ mod tests {
     /// Camera axes (x right, y down, z forward) expressed in a sensor frame whose axes are
     /// x forward, y left, z up.
     fn sensor_from_camera() -> Transform3 {
-        Transform3::from_parts(
-            Mat3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0),
-            Vec3::zeros(),
-        )
-        .unwrap()
+        Transform3::from_parts(Mat3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0), Vec3::zeros()).unwrap()
     }
 
     #[test]
@@ -187,15 +182,8 @@ mod tests {
             rotation: tilt * rot_z(0.8),
             extent: Vec3::new(4.2, 1.8, 1.5),
         };
-        let label = b
-            .to_camera_label(&sensor_from_camera.inverse(), &tilt)
-            .unwrap();
-        let back = OrientedBox::from_camera_label(
-            &label,
-            &sensor_from_camera,
-            &tilt,
-            BoxCentre::BottomCentre,
-        );
+        let label = b.to_camera_label(&sensor_from_camera.inverse(), &tilt).unwrap();
+        let back = OrientedBox::from_camera_label(&label, &sensor_from_camera, &tilt, BoxCentre::BottomCentre);
         assert!((back.centre - b.centre).norm() < 1e-12);
         assert!((back.rotation - b.rotation).abs().max() < 1e-12);
         assert_eq!(back.extent, b.extent);
@@ -214,8 +202,7 @@ mod tests {
             let outside = b.centre + (c - b.centre) * 1.01;
             assert!(!b.contains(&outside));
         }
-        let moved =
-            b.transformed(&Transform3::from_parts(rot_z(0.2), Vec3::new(1.0, 0.0, 0.0)).unwrap());
+        let moved = b.transformed(&Transform3::from_parts(rot_z(0.2), Vec3::new(1.0, 0.0, 0.0)).unwrap());
         let p = b.centre + b.rotation * Vec3::new(1.9, 0.9, 0.4);
         let t = Transform3::from_parts(rot_z(0.2), Vec3::new(1.0, 0.0, 0.0)).unwrap();
         assert!(moved.contains(&t.apply(&p)));

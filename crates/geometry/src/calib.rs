@@ -15,10 +15,7 @@ impl Pixel {
     /// The official code's integer pixel: `round()` of each coordinate (numpy rounds half
     /// to even; exact halves do not occur for real projections).
     pub fn rounded(&self) -> (i64, i64) {
-        (
-            self.u.round_ties_even() as i64,
-            self.v.round_ties_even() as i64,
-        )
+        (self.u.round_ties_even() as i64, self.v.round_ties_even() as i64)
     }
 
     /// The FoV test of the official preprocessing on the rounded pixel: `0 < u ≤ W` and
@@ -45,8 +42,7 @@ pub struct Calibration {
 impl Calibration {
     /// Sensor → rectified camera (the frame of KITTI/VoD labels).
     pub fn rect_from_sensor(&self) -> Transform3 {
-        let r0 = Transform3::from_parts(self.r0_rect, Vec3::zeros())
-            .unwrap_or_else(|_| Transform3::identity());
+        let r0 = Transform3::from_parts(self.r0_rect, Vec3::zeros()).unwrap_or_else(|_| Transform3::identity());
         r0.compose(&self.camera_from_sensor)
     }
 

@@ -6,11 +6,7 @@ use crate::{Mat3, Transform3, Vec3};
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum KabschError {
     #[error("point sets differ in length: {src} source, {dst} target, {weights} weights")]
-    LengthMismatch {
-        src: usize,
-        dst: usize,
-        weights: usize,
-    },
+    LengthMismatch { src: usize, dst: usize, weights: usize },
     #[error("no points to align")]
     Empty,
     #[error("weights must be finite and non-negative with a positive sum")]
@@ -27,11 +23,7 @@ pub enum KabschError {
 ///
 /// Degenerate inputs (one point, collinear points) still give a proper rotation: the SVD
 /// picks some rotation among the equally good ones; the translation is exact.
-pub fn weighted_kabsch(
-    src: &[Vec3],
-    dst: &[Vec3],
-    weights: &[f64],
-) -> Result<Transform3, KabschError> {
+pub fn weighted_kabsch(src: &[Vec3], dst: &[Vec3], weights: &[f64]) -> Result<Transform3, KabschError> {
     if src.len() != dst.len() || src.len() != weights.len() {
         return Err(KabschError::LengthMismatch {
             src: src.len(),
@@ -43,26 +35,13 @@ pub fn weighted_kabsch(
         return Err(KabschError::Empty);
     }
     let total: f64 = weights.iter().sum();
-    if weights.iter().any(|w| !w.is_finite() || *w < 0.0)
-        || total.is_nan()
-        || total <= 0.0
-        || !total.is_finite()
-    {
+    if weights.iter().any(|w| !w.is_finite() || *w < 0.0) || total.is_nan() || total <= 0.0 || !total.is_finite() {
         return Err(KabschError::BadWeights);
     }
-    if src
-        .iter()
-        .chain(dst)
-        .any(|p| !p.iter().all(|v| v.is_finite()))
-    {
+    if src.iter().chain(dst).any(|p| !p.iter().all(|v| v.is_finite())) {
         return Err(KabschError::NonFinite);
     }
-    let centroid = |pts: &[Vec3]| {
-        pts.iter()
-            .zip(weights)
-            .fold(Vec3::zeros(), |acc, (p, w)| acc + p * *w)
-            / total
-    };
+    let centroid = |pts: &[Vec3]| pts.iter().zip(weights).fold(Vec3::zeros(), |acc, (p, w)| acc + p * *w) / total;
     let (cs, cd) = (centroid(src), centroid(dst));
     let mut h = Mat3::zeros();
     for ((s, d), w) in src.iter().zip(dst).zip(weights) {
@@ -94,11 +73,7 @@ mod tests {
         (0..20)
             .map(|i| {
                 let f = i as f64;
-                Vec3::new(
-                    (f * 0.7).sin() * 5.0,
-                    (f * 1.3).cos() * 3.0,
-                    (f * 0.37).sin(),
-                )
+                Vec3::new((f * 0.7).sin() * 5.0, (f * 1.3).cos() * 3.0, (f * 0.37).sin())
             })
             .collect()
     }
@@ -142,18 +117,12 @@ mod tests {
         let est = weighted_kabsch(&one, &[Vec3::new(2.0, 2.0, 3.0)], &[1.0]).unwrap();
         assert!((est.apply(&one[0]) - Vec3::new(2.0, 2.0, 3.0)).norm() < 1e-12);
         assert_eq!(weighted_kabsch(&[], &[], &[]), Err(KabschError::Empty));
-        assert_eq!(
-            weighted_kabsch(&one, &one, &[0.0]),
-            Err(KabschError::BadWeights)
-        );
+        assert_eq!(weighted_kabsch(&one, &one, &[0.0]), Err(KabschError::BadWeights));
         assert!(matches!(
             weighted_kabsch(&one, &[], &[1.0]),
             Err(KabschError::LengthMismatch { .. })
         ));
         let nan = [Vec3::new(f64::NAN, 0.0, 0.0)];
-        assert_eq!(
-            weighted_kabsch(&nan, &one, &[1.0]),
-            Err(KabschError::NonFinite)
-        );
+        assert_eq!(weighted_kabsch(&nan, &one, &[1.0]), Err(KabschError::NonFinite));
     }
 }

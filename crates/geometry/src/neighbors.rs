@@ -37,8 +37,7 @@ impl PointIndex {
             return Ok(Self { tree: None });
         }
         let raw: Vec<[f64; 3]> = points.iter().map(|p| [p.x, p.y, p.z]).collect();
-        let tree = ImmutableKdTree::new_from_slice(&raw)
-            .map_err(|e| NeighborError::Build(format!("{e:?}")))?;
+        let tree = ImmutableKdTree::new_from_slice(&raw).map_err(|e| NeighborError::Build(format!("{e:?}")))?;
         Ok(Self { tree: Some(tree) })
     }
 
@@ -103,11 +102,7 @@ mod tests {
         let points: Vec<Vec3> = (0..200)
             .map(|i| {
                 let f = i as f64;
-                Vec3::new(
-                    (f * 1.7).sin() * 10.0,
-                    (f * 0.31).cos() * 10.0,
-                    (f * 2.3).sin(),
-                )
+                Vec3::new((f * 1.7).sin() * 10.0, (f * 0.31).cos() * 10.0, (f * 2.3).sin())
             })
             .collect();
         let index = PointIndex::new(&points).unwrap();

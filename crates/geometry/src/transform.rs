@@ -39,12 +39,7 @@ impl Transform3 {
         if matrix.iter().any(|v| !v.is_finite()) {
             return Err(TransformError::NonFinite);
         }
-        let last = [
-            matrix[(3, 0)],
-            matrix[(3, 1)],
-            matrix[(3, 2)],
-            matrix[(3, 3)],
-        ];
+        let last = [matrix[(3, 0)], matrix[(3, 1)], matrix[(3, 2)], matrix[(3, 3)]];
         if last != [0.0, 0.0, 0.0, 1.0] {
             return Err(TransformError::BadLastRow(last));
         }
@@ -174,28 +169,17 @@ mod tests {
         let p = Vec3::new(3.0, 4.0, 5.0);
         let back = t.inverse().apply(&t.apply(&p));
         assert!((back - p).norm() < 1e-12);
-        assert!(
-            (t.compose(&t.inverse()).matrix() - Mat4::identity())
-                .abs()
-                .max()
-                < 1e-12
-        );
+        assert!((t.compose(&t.inverse()).matrix() - Mat4::identity()).abs().max() < 1e-12);
     }
 
     #[test]
     fn rejects_bad_matrices() {
         let mut m = Mat4::identity();
         m[(3, 0)] = 1.0;
-        assert!(matches!(
-            Transform3::from_matrix(m),
-            Err(TransformError::BadLastRow(_))
-        ));
+        assert!(matches!(Transform3::from_matrix(m), Err(TransformError::BadLastRow(_))));
         let mut m = Mat4::identity();
         m[(1, 1)] = 0.0;
-        assert!(matches!(
-            Transform3::from_matrix(m),
-            Err(TransformError::Singular(_))
-        ));
+        assert!(matches!(Transform3::from_matrix(m), Err(TransformError::Singular(_))));
         let mut m = Mat4::identity();
         m[(0, 3)] = f64::NAN;
         assert_eq!(Transform3::from_matrix(m), Err(TransformError::NonFinite));

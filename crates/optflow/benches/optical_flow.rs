@@ -9,9 +9,7 @@ use std::hint::black_box;
 use std::time::{Duration, Instant};
 
 use cmflow_optflow::test_patterns::warp_to_known_flow;
-use cmflow_optflow::{
-    FlowField, FlowParams, GrayF32, Pyramid, border_mask, estimate_flow, flow_metrics, load_gray,
-};
+use cmflow_optflow::{FlowField, FlowParams, GrayF32, Pyramid, border_mask, estimate_flow, flow_metrics, load_gray};
 use criterion::{Criterion, criterion_group, criterion_main};
 
 /// Expansion about the principal point plus a gentle sway: a smooth, forward-driving-like
@@ -26,8 +24,7 @@ fn known_flow(x: f64, y: f64) -> (f64, f64) {
 }
 
 fn load_pair() -> (GrayF32, GrayF32, FlowField) {
-    let path =
-        cmflow_vod::testing::shared_dir().join("data/vod-example/lidar/training/image_2/00549.jpg");
+    let path = cmflow_vod::testing::shared_dir().join("data/vod-example/lidar/training/image_2/00549.jpg");
     let to = load_gray(&path).expect("example camera image");
     let (from, truth) = warp_to_known_flow(&to, known_flow).expect("warped pair");
     (from, to, truth)

@@ -68,10 +68,7 @@ pub(crate) fn patch_inverse_search(
         .for_each_init(new_scratch, |scratch, (row, &y0)| {
             for (out, &x0) in row.iter_mut().zip(&xs) {
                 // The patch centre, in pixel coordinates, is where the coarse flow is read.
-                let centre = (
-                    x0 as f32 + 0.5 * (p as f32 - 1.0),
-                    y0 as f32 + 0.5 * (p as f32 - 1.0),
-                );
+                let centre = (x0 as f32 + 0.5 * (p as f32 - 1.0), y0 as f32 + 0.5 * (p as f32 - 1.0));
                 let start = [
                     init.u.sample_clamped(centre.0, centre.1),
                     init.v.sample_clamped(centre.0, centre.1),
@@ -219,12 +216,7 @@ fn patch_residual(
 }
 
 /// Dense flow from the patch displacements, by weighted averaging (see the module docs).
-pub(crate) fn densify(
-    i0: &GrayF32,
-    i1: &GrayF32,
-    patches: &PatchFlows,
-    patch: usize,
-) -> FlowPlanes {
+pub(crate) fn densify(i0: &GrayF32, i1: &GrayF32, patches: &PatchFlows, patch: usize) -> FlowPlanes {
     let (w, h) = (i0.width(), i0.height());
     let mut out = FlowPlanes::zeros(w, h);
     let n_cols = patches.xs.len();
@@ -244,17 +236,7 @@ pub(crate) fn densify(
                 for r in first..end {
                     for (c, &ox) in patches.xs.iter().enumerate() {
                         let [pu, pv] = patches.flow[r * n_cols + c];
-                        accumulate_patch_row(
-                            i0_row,
-                            i1,
-                            ox,
-                            patch,
-                            y,
-                            [pu, pv],
-                            weights,
-                            row_u,
-                            row_v,
-                        );
+                        accumulate_patch_row(i0_row, i1, ox, patch, y, [pu, pv], weights, row_u, row_v);
                     }
                 }
                 for x in 0..w {

@@ -126,10 +126,7 @@ mod tests {
         let a = GrayF32::from_fn(32, 32, |x, y| (x * y) as f32).unwrap();
         let b = GrayF32::from_fn(32, 31, |x, y| (x * y) as f32).unwrap();
         let p = FlowParams::default();
-        assert!(matches!(
-            estimate_flow(&a, &b, &p),
-            Err(FlowError::SizeMismatch { .. })
-        ));
+        assert!(matches!(estimate_flow(&a, &b, &p), Err(FlowError::SizeMismatch { .. })));
         let tiny = GrayF32::from_fn(4, 4, |_, _| 0.0).unwrap();
         assert!(estimate_flow(&tiny, &tiny, &p).is_err());
         let flat = GrayF32::from_fn(16, 16, |_, _| 7.0).unwrap();

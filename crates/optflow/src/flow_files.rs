@@ -23,10 +23,7 @@ impl MaskedFlow {
         let valid = flow
             .data
             .chunks_exact(2)
-            .map(|uv| {
-                uv.iter()
-                    .all(|c| c.is_finite() && c.abs() < MIDDLEBURY_UNKNOWN)
-            })
+            .map(|uv| uv.iter().all(|c| c.is_finite() && c.abs() < MIDDLEBURY_UNKNOWN))
             .collect();
         Self { flow, valid }
     }
@@ -44,9 +41,7 @@ pub enum FlowFileFormat {
 impl FlowFileFormat {
     /// The format named by a path's extension (case-insensitive), or an error naming it.
     pub fn from_path(path: &Path) -> Result<Self> {
-        let ext = path
-            .extension()
-            .map(|e| e.to_string_lossy().to_ascii_lowercase());
+        let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase());
         match ext.as_deref() {
             Some("flo") => Ok(Self::Flo),
             Some("png") => Ok(Self::KittiPng),

@@ -33,27 +33,17 @@ impl GrayF32 {
                 data.len()
             )));
         }
-        Ok(Self {
-            width,
-            height,
-            data,
-        })
+        Ok(Self { width, height, data })
     }
 
     /// Builds an image by evaluating `f(x, y)` at every pixel (in parallel over rows).
-    pub fn from_fn(
-        width: usize,
-        height: usize,
-        f: impl Fn(usize, usize) -> f32 + Sync,
-    ) -> Result<Self> {
+    pub fn from_fn(width: usize, height: usize, f: impl Fn(usize, usize) -> f32 + Sync) -> Result<Self> {
         let mut data = vec![0.0; width * height];
-        data.par_chunks_mut(width.max(1))
-            .enumerate()
-            .for_each(|(y, row)| {
-                for (x, out) in row.iter_mut().enumerate() {
-                    *out = f(x, y);
-                }
-            });
+        data.par_chunks_mut(width.max(1)).enumerate().for_each(|(y, row)| {
+            for (x, out) in row.iter_mut().enumerate() {
+                *out = f(x, y);
+            }
+        });
         Self::new(width, height, data)
     }
 

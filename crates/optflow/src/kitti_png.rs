@@ -50,11 +50,7 @@ pub fn read_kitti_png(path: &Path) -> Result<MaskedFlow> {
     }
     tracing::debug!(path = %path.display(), width, height, "read KITTI flow PNG");
     Ok(MaskedFlow {
-        flow: FlowField {
-            width,
-            height,
-            data,
-        },
+        flow: FlowField { width, height, data },
         valid,
     })
 }
@@ -102,9 +98,8 @@ pub fn write_kitti_png(path: &Path, flow: &FlowField, valid: Option<&[bool]>) ->
         let (r, g) = (encode(uv[0])?, encode(uv[1])?);
         raw.extend([r, g, 1]);
     }
-    let buffer: ImageBuffer<Rgb<u16>, Vec<u16>> =
-        ImageBuffer::from_raw(flow.width, flow.height, raw)
-            .ok_or_else(|| FlowError::format(path, "flow size does not fit an image"))?;
+    let buffer: ImageBuffer<Rgb<u16>, Vec<u16>> = ImageBuffer::from_raw(flow.width, flow.height, raw)
+        .ok_or_else(|| FlowError::format(path, "flow size does not fit an image"))?;
     let mut bytes = Cursor::new(Vec::new());
     DynamicImage::ImageRgb16(buffer)
         .write_to(&mut bytes, ImageFormat::Png)

@@ -21,11 +21,7 @@ pub struct FlowMetrics {
 /// the ground truth is finite. A non-finite estimate at such a pixel counts as an infinite
 /// error (an outlier; AEPE becomes infinite), so a broken estimator cannot look good.
 /// Errors on size mismatch; with no pixel to compare, the rates are NaN and `count` is 0.
-pub fn flow_metrics(
-    estimate: &FlowField,
-    truth: &FlowField,
-    valid: Option<&[bool]>,
-) -> Result<FlowMetrics> {
+pub fn flow_metrics(estimate: &FlowField, truth: &FlowField, valid: Option<&[bool]>) -> Result<FlowMetrics> {
     let n = truth.width as usize * truth.height as usize;
     if (estimate.width, estimate.height) != (truth.width, truth.height) {
         return Err(FlowError::SizeMismatch {

@@ -5,7 +5,8 @@ use crate::error::{FlowError, Result};
 /// Settings of the coarse-to-fine estimator (Dense Inverse Search + variational refinement).
 ///
 /// Levels count from 0 (full resolution); level `l` is the image shrunk by `2^l`.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct FlowParams {
     /// Finest pyramid level processed; the flow there is upsampled to full resolution.
     /// 0 gives the best accuracy, 1 is about four times cheaper (OpenCV's "medium" uses 1).
@@ -27,7 +28,8 @@ pub struct FlowParams {
 
 /// Weights and iteration counts of the variational refinement (brightness and gradient
 /// constancy, total-variation-like smoothness, robust Charbonnier penalties).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct VariationalParams {
     /// Fixed-point (lagged-nonlinearity) iterations: robust weights are recomputed each time.
     pub outer_iterations: usize,

@@ -50,11 +50,7 @@ pub fn procedural_texture(x: f64, y: f64, seed: u32) -> f32 {
 }
 
 /// Dense ground truth of a flow function, sampled at the pixel centres.
-fn flow_field(
-    width: usize,
-    height: usize,
-    flow: &(impl Fn(f64, f64) -> (f64, f64) + Sync),
-) -> FlowField {
+fn flow_field(width: usize, height: usize, flow: &(impl Fn(f64, f64) -> (f64, f64) + Sync)) -> FlowField {
     let mut data = Vec::with_capacity(width * height * 2);
     for y in 0..height {
         for x in 0..width {
@@ -77,9 +73,7 @@ pub fn synthetic_pair(
     seed: u32,
     flow: impl Fn(f64, f64) -> (f64, f64) + Sync,
 ) -> Result<(GrayF32, GrayF32, FlowField)> {
-    let to = GrayF32::from_fn(width, height, |x, y| {
-        procedural_texture(x as f64, y as f64, seed)
-    })?;
+    let to = GrayF32::from_fn(width, height, |x, y| procedural_texture(x as f64, y as f64, seed))?;
     let from = GrayF32::from_fn(width, height, |x, y| {
         let (du, dv) = flow(x as f64, y as f64);
         procedural_texture(x as f64 + du, y as f64 + dv, seed)
@@ -90,10 +84,7 @@ pub fn synthetic_pair(
 /// `(from, truth)` such that the given image `to` is `from` moved by `flow`: `from` is `to`
 /// sampled bilinearly at `x + w(x)` (border replicated where that leaves the image, so
 /// leave out a border margin when scoring).
-pub fn warp_to_known_flow(
-    to: &GrayF32,
-    flow: impl Fn(f64, f64) -> (f64, f64) + Sync,
-) -> Result<(GrayF32, FlowField)> {
+pub fn warp_to_known_flow(to: &GrayF32, flow: impl Fn(f64, f64) -> (f64, f64) + Sync) -> Result<(GrayF32, FlowField)> {
     let from = GrayF32::from_fn(to.width(), to.height(), |x, y| {
         let (du, dv) = flow(x as f64, y as f64);
         to.sample_clamped((x as f64 + du) as f32, (y as f64 + dv) as f32)

@@ -103,12 +103,7 @@ impl Checkerboard {
 }
 
 /// Refines `flow` in place. `i0`, `i1` and `flow` are on the same level.
-pub(crate) fn refine(
-    i0: &GrayF32,
-    i1: &GrayF32,
-    flow: &mut FlowPlanes,
-    params: &VariationalParams,
-) {
+pub(crate) fn refine(i0: &GrayF32, i1: &GrayF32, flow: &mut FlowPlanes, params: &VariationalParams) {
     if params.outer_iterations == 0 || params.inner_iterations == 0 {
         return;
     }
@@ -117,17 +112,8 @@ pub(crate) fn refine(
     let (d0, d1) = rayon::join(|| Derivatives::of(i0), || Derivatives::of(i1));
     let data = linearise(i0, &d0, i1, &d1, flow, params.zeta);
     drop((d0, d1));
-    let base: Vec<[f32; 2]> = flow
-        .u
-        .data()
-        .iter()
-        .zip(flow.v.data())
-        .map(|(&u, &v)| [u, v])
-        .collect();
-    let mut colours = [
-        vec![[0.0f32; 2]; board.len()],
-        vec![[0.0f32; 2]; board.len()],
-    ];
+    let base: Vec<[f32; 2]> = flow.u.data().iter().zip(flow.v.data()).map(|(&u, &v)| [u, v]).collect();
+    let mut colours = [vec![[0.0f32; 2]; board.len()], vec![[0.0f32; 2]; board.len()]];
     for (k, value) in base.iter().enumerate() {
         let (c, slot) = board.slot(k % w, k / w);
         colours[c][slot] = *value;
@@ -145,16 +131,7 @@ pub(crate) fn refine(
         }
         smoothness_diffusivity(&current, w, &mut diffusivity);
         for (colour, coefs) in coefficients.iter_mut().enumerate() {
-            assemble(
-                &board,
-                colour,
-                &data,
-                &base,
-                &current,
-                &diffusivity,
-                params,
-                coefs,
-            );
+            assemble(&board, colour, &data, &base, &current, &diffusivity, params, coefs);
         }
         for _ in 0..params.inner_iterations {
             let [red, black] = &mut colours;
@@ -180,14 +157,12 @@ pub(crate) fn refine(
 
 /// Copies the two colour arrays back into one row-major array.
 fn gather(board: &Checkerboard, colours: &[Vec<[f32; 2]>; 2], out: &mut [[f32; 2]]) {
-    out.par_chunks_mut(board.width)
-        .enumerate()
-        .for_each(|(y, row)| {
-            for (x, value) in row.iter_mut().enumerate() {
-                let (c, slot) = board.slot(x, y);
-                *value = colours[c][slot];
-            }
-        });
+    out.par_chunks_mut(board.width).enumerate().for_each(|(y, row)| {
+        for (x, value) in row.iter_mut().enumerate() {
+            let (c, slot) = board.slot(x, y);
+            *value = colours[c][slot];
+        }
+    });
 }
 
 /// Warps the second image's derivatives by the current flow and forms the normalised
@@ -240,22 +215,19 @@ fn linearise(
 /// Per-pixel smoothness diffusivity `Ψ'(|∇u|² + |∇v|²)` by forward differences.
 fn smoothness_diffusivity(flow: &[[f32; 2]], w: usize, diffusivity: &mut [f32]) {
     let h = flow.len() / w;
-    diffusivity
-        .par_chunks_mut(w)
-        .enumerate()
-        .for_each(|(y, row)| {
-            for (x, out) in row.iter_mut().enumerate() {
-                let k = y * w + x;
-                let right = if x + 1 < w { flow[k + 1] } else { flow[k] };
-                let down = if y + 1 < h { flow[k + w] } else { flow[k] };
-                let c = flow[k];
-                let g2 = (right[0] - c[0]).powi(2)
-                    + (down[0] - c[0]).powi(2)
-                    + (right[1] - c[1]).powi(2)
-                    + (down[1] - c[1]).powi(2);
-                *out = 1.0 / (g2 + EPSILON * EPSILON).sqrt();
-            }
-        });
+    diffusivity.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
+        for (x, out) in row.iter_mut().enumerate() {
+            let k = y * w + x;
+            let right = if x + 1 < w { flow[k + 1] } else { flow[k] };
+            let down = if y + 1 < h { flow[k + w] } else { flow[k] };
+            let c = flow[k];
+            let g2 = (right[0] - c[0]).powi(2)
+                + (down[0] - c[0]).powi(2)
+                + (right[1] - c[1]).powi(2)
+                + (down[1] - c[1]).powi(2);
+            *out = 1.0 / (g2 + EPSILON * EPSILON).sqrt();
+        }
+    });
 }
 
 /// Robust data weights at the current estimate and the resulting per-pixel equations of
@@ -273,46 +245,40 @@ fn assemble(
 ) {
     let (w, h) = (board.width, board.height);
     let edge = |a: usize, b: usize| 0.5 * params.alpha * (diffusivity[a] + diffusivity[b]);
-    out.par_chunks_mut(board.half)
-        .enumerate()
-        .for_each(|(y, row)| {
-            let (first, count) = board.row_span(colour, y);
-            for (j, coef) in row.iter_mut().take(count).enumerate() {
-                let x = first + 2 * j;
-                let k = y * w + x;
-                let (d, w0, wc) = (&data[k], base[k], current[k]);
-                let du = wc[0] - w0[0];
-                let dv = wc[1] - w0[1];
-                let res = |c: &[f32; 3]| c[0] * du + c[1] * dv + c[2];
-                let rb = res(&d.brightness);
-                let (rgx, rgy) = (res(&d.grad_x), res(&d.grad_y));
-                let wb = params.delta / (rb * rb + EPSILON * EPSILON).sqrt();
-                let wg = params.gamma / (rgx * rgx + rgy * rgy + EPSILON * EPSILON).sqrt();
-                let (b, gx, gy) = (&d.brightness, &d.grad_x, &d.grad_y);
-                let quad =
-                    |i: usize, j: usize| wb * b[i] * b[j] + wg * (gx[i] * gx[j] + gy[i] * gy[j]);
-                let (a11, a12, a22) = (quad(0, 0), quad(0, 1), quad(1, 1));
-                let neighbour_weights = [
-                    if x > 0 { edge(k, k - 1) } else { 0.0 },
-                    if x + 1 < w { edge(k, k + 1) } else { 0.0 },
-                    if y > 0 { edge(k, k - w) } else { 0.0 },
-                    if y + 1 < h { edge(k, k + w) } else { 0.0 },
-                ];
-                let sum_w: f32 = neighbour_weights.iter().sum();
-                *coef = PixelCoefficients {
-                    a12,
-                    b: [
-                        quad(0, 2) - a11 * w0[0] - a12 * w0[1],
-                        quad(1, 2) - a12 * w0[0] - a22 * w0[1],
-                    ],
-                    inv_diag: [
-                        1.0 / (a11 + sum_w).max(1e-12),
-                        1.0 / (a22 + sum_w).max(1e-12),
-                    ],
-                    neighbour_weights,
-                };
-            }
-        });
+    out.par_chunks_mut(board.half).enumerate().for_each(|(y, row)| {
+        let (first, count) = board.row_span(colour, y);
+        for (j, coef) in row.iter_mut().take(count).enumerate() {
+            let x = first + 2 * j;
+            let k = y * w + x;
+            let (d, w0, wc) = (&data[k], base[k], current[k]);
+            let du = wc[0] - w0[0];
+            let dv = wc[1] - w0[1];
+            let res = |c: &[f32; 3]| c[0] * du + c[1] * dv + c[2];
+            let rb = res(&d.brightness);
+            let (rgx, rgy) = (res(&d.grad_x), res(&d.grad_y));
+            let wb = params.delta / (rb * rb + EPSILON * EPSILON).sqrt();
+            let wg = params.gamma / (rgx * rgx + rgy * rgy + EPSILON * EPSILON).sqrt();
+            let (b, gx, gy) = (&d.brightness, &d.grad_x, &d.grad_y);
+            let quad = |i: usize, j: usize| wb * b[i] * b[j] + wg * (gx[i] * gx[j] + gy[i] * gy[j]);
+            let (a11, a12, a22) = (quad(0, 0), quad(0, 1), quad(1, 1));
+            let neighbour_weights = [
+                if x > 0 { edge(k, k - 1) } else { 0.0 },
+                if x + 1 < w { edge(k, k + 1) } else { 0.0 },
+                if y > 0 { edge(k, k - w) } else { 0.0 },
+                if y + 1 < h { edge(k, k + w) } else { 0.0 },
+            ];
+            let sum_w: f32 = neighbour_weights.iter().sum();
+            *coef = PixelCoefficients {
+                a12,
+                b: [
+                    quad(0, 2) - a11 * w0[0] - a12 * w0[1],
+                    quad(1, 2) - a12 * w0[0] - a22 * w0[1],
+                ],
+                inv_diag: [1.0 / (a11 + sum_w).max(1e-12), 1.0 / (a22 + sum_w).max(1e-12)],
+                neighbour_weights,
+            };
+        }
+    });
 }
 
 /// One SOR half sweep: updates every pixel of `colour` (in `own`) from its neighbours,

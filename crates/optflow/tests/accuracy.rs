@@ -19,10 +19,7 @@ fn recover(
     let elapsed = started.elapsed();
     let mask = border_mask(truth.width, truth.height, margin);
     let metrics = flow_metrics(&estimate, &truth, Some(&mask)).unwrap();
-    eprintln!(
-        "{width}×{height}: {metrics:?} in {:.1} ms",
-        elapsed.as_secs_f64() * 1e3
-    );
+    eprintln!("{width}×{height}: {metrics:?} in {:.1} ms", elapsed.as_secs_f64() * 1e3);
     metrics
 }
 
@@ -78,25 +75,15 @@ fn estimates_from_image_files() {
     let (from, to, truth) = synthetic_pair(160, 120, 3, |_, _| (2.0, 1.0)).unwrap();
     let paths = [dir.path().join("a.png"), dir.path().join("b.png")];
     for (img, path) in [&from, &to].into_iter().zip(&paths) {
-        let bytes: Vec<u8> = img
-            .data()
-            .iter()
-            .map(|v| v.round().clamp(0.0, 255.0) as u8)
-            .collect();
-        image::GrayImage::from_raw(160, 120, bytes)
-            .unwrap()
-            .save(path)
-            .unwrap();
+        let bytes: Vec<u8> = img.data().iter().map(|v| v.round().clamp(0.0, 255.0) as u8).collect();
+        image::GrayImage::from_raw(160, 120, bytes).unwrap().save(path).unwrap();
     }
-    let estimate =
-        cmflow_optflow::estimate_flow_from_files(&paths[0], &paths[1], &FlowParams::default())
-            .unwrap();
+    let estimate = cmflow_optflow::estimate_flow_from_files(&paths[0], &paths[1], &FlowParams::default()).unwrap();
     let mask = border_mask(160, 120, 8);
     let m = flow_metrics(&estimate, &truth, Some(&mask)).unwrap();
     // 8-bit quantisation of the inputs costs a little accuracy.
     assert!(m.aepe < 0.15, "AEPE {}", m.aepe);
     let missing = dir.path().join("missing.png");
-    let err = cmflow_optflow::estimate_flow_from_files(&paths[0], &missing, &FlowParams::default())
-        .unwrap_err();
+    let err = cmflow_optflow::estimate_flow_from_files(&paths[0], &missing, &FlowParams::default()).unwrap_err();
     assert!(err.to_string().contains("missing.png"), "{err}");
 }

@@ -3,8 +3,7 @@
 use std::path::Path;
 
 use cmflow_optflow::{
-    FlowError, FlowField, MaskedFlow, read_flow_any, read_kitti_png, write_flow_any,
-    write_kitti_png,
+    FlowError, FlowField, MaskedFlow, read_flow_any, read_kitti_png, write_flow_any, write_kitti_png,
 };
 
 fn crafted_field() -> FlowField {
@@ -92,10 +91,7 @@ fn flo_round_trip_through_the_dispatcher() {
 
 fn assert_names_file(err: FlowError, path: &Path) {
     let name = path.file_name().unwrap().to_string_lossy().into_owned();
-    assert!(
-        err.to_string().contains(&name),
-        "error {err} does not name {name}"
-    );
+    assert!(err.to_string().contains(&name), "error {err} does not name {name}");
 }
 
 #[test]

@@ -23,22 +23,13 @@ fn crafted() -> FlowField {
 fn bilinear_interpolates_between_pixel_centres() {
     let f = crafted();
     let (du, dv) = sample_bilinear(&f, 2.25, 1.5).unwrap();
-    assert!(
-        (du - 23.0).abs() < 1e-5 && (dv + 153.0).abs() < 1e-4,
-        "{du} {dv}"
-    );
+    assert!((du - 23.0).abs() < 1e-5 && (dv + 153.0).abs() < 1e-4, "{du} {dv}");
     // At a pixel centre it is that pixel's flow.
     assert_eq!(sample_bilinear(&f, 3.0, 2.0), Some(f.at(3, 2)));
     // The outer half pixel takes the border value; beyond it is outside.
     assert_eq!(sample_bilinear(&f, -0.4, 0.0), Some(f.at(0, 0)));
     assert_eq!(sample_bilinear(&f, 5.45, 3.45), Some(f.at(5, 3)));
-    for (u, v) in [
-        (-0.6, 1.0),
-        (5.5, 1.0),
-        (1.0, -0.51),
-        (1.0, 3.5),
-        (f64::NAN, 1.0),
-    ] {
+    for (u, v) in [(-0.6, 1.0), (5.5, 1.0), (1.0, -0.51), (1.0, 3.5), (f64::NAN, 1.0)] {
         assert_eq!(sample_bilinear(&f, u, v), None, "({u}, {v})");
     }
 }
@@ -63,19 +54,10 @@ fn official_reads_one_pixel_up_left_with_swapped_channels() {
     let fixed = FlowSampling::Bilinear.sample(&f, 3.4, 2.6).unwrap();
     assert!((fixed.0 - 34.5).abs() < 1e-4 && (fixed.1 + 263.0).abs() < 1e-3);
     // Half-way values round to even, like numpy.
-    assert_eq!(
-        sample_official(&f, 2.5, 1.5),
-        Some((f.at(1, 1).1, f.at(1, 1).0))
-    );
+    assert_eq!(sample_official(&f, 2.5, 1.5), Some((f.at(1, 1).1, f.at(1, 1).0)));
     // The 1-based range is 1..=width, 1..=height.
-    assert_eq!(
-        sample_official(&f, 1.0, 1.0),
-        Some((f.at(0, 0).1, f.at(0, 0).0))
-    );
-    assert_eq!(
-        sample_official(&f, 6.0, 4.0),
-        Some((f.at(5, 3).1, f.at(5, 3).0))
-    );
+    assert_eq!(sample_official(&f, 1.0, 1.0), Some((f.at(0, 0).1, f.at(0, 0).0)));
+    assert_eq!(sample_official(&f, 6.0, 4.0), Some((f.at(5, 3).1, f.at(5, 3).0)));
     for (u, v) in [(0.4, 2.0), (6.6, 2.0), (2.0, 0.2), (2.0, 4.6)] {
         assert_eq!(sample_official(&f, u, v), None, "({u}, {v})");
     }

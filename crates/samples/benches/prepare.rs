@@ -6,9 +6,7 @@ use std::path::Path;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 
 use cmflow_samples::{PrepareConfig, PrepareOptions, fixture, prepare};
-use cmflow_vod::{
-    Split, VodLayout, image_size, read_calib, read_labels, read_pose, read_radar_bin,
-};
+use cmflow_vod::{Split, VodLayout, image_size, read_calib, read_labels, read_pose, read_radar_bin};
 
 const FRAMES: usize = 101;
 
@@ -44,6 +42,7 @@ fn bench(c: &mut Criterion) {
                 splits: vec![Split::Val],
                 clips: clips.clone(),
                 tracks: None,
+                flow: None,
                 config: PrepareConfig::default(),
             };
             prepare(&options, &|_| {}).unwrap()

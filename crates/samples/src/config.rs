@@ -2,7 +2,9 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use cmflow_optflow::FlowParams;
 use cmflow_supervision::Compat;
+use cmflow_tracker::{DetectorConfig, TrackerConfig};
 
 /// Every rule of sample preparation that a user may change, with SPEC's values as defaults.
 /// Written next to the store (`prepare.toml`) so a run can be repeated.
@@ -26,6 +28,13 @@ pub struct PrepareConfig {
     /// Image size `[width, height]` to use when a frame has no camera image (the FoV filter
     /// needs it). Default: read from each frame's JPEG.
     pub image_size: Option<[u32; 2]>,
+    /// The 3D multi-object tracker that turns detections into tracks (train split).
+    pub tracker: TrackerConfig,
+    /// The built-in LiDAR detector, used when neither tracks nor detections are given. Its
+    /// image size is taken from each clip's camera images.
+    pub detector: DetectorConfig,
+    /// The built-in optical-flow estimator (train split, unless precomputed flow is given).
+    pub optical_flow: FlowParams,
 }
 
 impl Default for PrepareConfig {
@@ -39,6 +48,9 @@ impl Default for PrepareConfig {
             default_dt: 0.1,
             label_dir: None,
             image_size: None,
+            tracker: TrackerConfig::default(),
+            detector: DetectorConfig::default(),
+            optical_flow: FlowParams::default(),
         }
     }
 }
@@ -57,10 +69,7 @@ impl PrepareConfig {
             return Err("configuration values must be finite".into());
         }
         if self.z_min > self.z_max {
-            return Err(format!(
-                "z_min {} is above z_max {}",
-                self.z_min, self.z_max
-            ));
+            return Err(format!("z_min {} is above z_max {}", self.z_min, self.z_max));
         }
         if self.moving_threshold < 0.0 || self.max_box_flow <= 0.0 || self.default_dt <= 0.0 {
             return Err("moving_threshold must be ≥ 0; max_box_flow and default_dt > 0".into());
@@ -70,6 +79,6 @@ impl PrepareConfig {
         {
             return Err("image_size must be positive".into());
         }
-        Ok(())
+        self.optical_flow.validate().map_err(|e| e.to_string())
     }
 }

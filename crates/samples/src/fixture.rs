@@ -6,8 +6,8 @@ use std::path::Path;
 
 use cmflow_geometry::{Mat3, OrientedBox, Transform3, Vec3, rot_z};
 use cmflow_vod::{
-    ClipRange, ClipSet, FrameId, FramePoses, LabelColumns, ObjectClass, ObjectLabel, RadarPoint,
-    VodError, VodLayout, rig, write_calib, write_jpeg, write_labels, write_pose, write_radar_bin,
+    ClipRange, ClipSet, FrameId, FramePoses, LabelColumns, ObjectClass, ObjectLabel, RadarPoint, VodError, VodLayout,
+    rig, write_calib, write_jpeg, write_labels, write_pose, write_radar_bin,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -31,9 +31,7 @@ pub struct FixtureFrame {
 
 /// Radar → LiDAR rotation of the VoD rig (box yaw is about the LiDAR z axis).
 pub fn radar_from_lidar_rotation() -> Mat3 {
-    (rig::radar_calibration().camera_from_sensor.inverse()
-        * rig::lidar_calibration().camera_from_sensor)
-        .rotation()
+    (rig::radar_calibration().camera_from_sensor.inverse() * rig::lidar_calibration().camera_from_sensor).rotation()
 }
 
 /// A turn about the LiDAR's vertical axis, in radar coordinates. Labels can only express boxes
@@ -117,10 +115,7 @@ pub fn write_layout(root: &Path, frames: &[FixtureFrame], images: bool) -> Resul
 }
 
 /// A split file with one clip per split, from consecutive frame ranges.
-pub fn split_file(
-    root: &Path,
-    clips: &[(&str, FrameId, FrameId, &str)],
-) -> Result<ClipSet, String> {
+pub fn split_file(root: &Path, clips: &[(&str, FrameId, FrameId, &str)]) -> Result<ClipSet, String> {
     let mut ranges = BTreeMap::new();
     let (mut train, mut val, mut test) = (Vec::new(), Vec::new(), Vec::new());
     for &(name, first, last, split) in clips {
@@ -132,21 +127,14 @@ pub fn split_file(
         }
     }
     let set = ClipSet::new(ranges, train, val, test)?;
-    set.write(&root.join("splits.toml"))
-        .map_err(|e| e.to_string())?;
+    set.write(&root.join("splits.toml")).map_err(|e| e.to_string())?;
     Ok(set)
 }
 
 /// A drive: `frames` frames from `first`, the ego moving forward at 4 m/s with a slight turn,
 /// `objects` cars moving at various speeds (some parked), `points` radar returns per frame
 /// (a quarter on objects, the rest on static background in the camera view).
-pub fn drive(
-    first: FrameId,
-    frames: usize,
-    objects: usize,
-    points: usize,
-    seed: u64,
-) -> Vec<FixtureFrame> {
+pub fn drive(first: FrameId, frames: usize, objects: usize, points: usize, seed: u64) -> Vec<FixtureFrame> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let dt = 0.1;
     let background: Vec<Vec3> = (0..points * 4)
@@ -160,24 +148,15 @@ pub fn drive(
         .map(|k| {
             let x: f64 = rng.random_range(8.0..40.0);
             let start = Vec3::new(x, rng.random_range(-0.3..0.3) * x, -0.5);
-            let speed = if k % 3 == 0 {
-                0.0
-            } else {
-                rng.random_range(1.0..10.0)
-            };
-            (
-                start,
-                rng.random_range(-3.1..3.1),
-                Vec3::new(speed, 0.0, 0.0),
-            )
+            let speed = if k % 3 == 0 { 0.0 } else { rng.random_range(1.0..10.0) };
+            (start, rng.random_range(-3.1..3.1), Vec3::new(speed, 0.0, 0.0))
         })
         .collect();
     (0..frames)
         .map(|i| {
             let t = i as f64 * dt;
-            let ego =
-                Transform3::from_parts(lidar_yaw(0.02 * t), Vec3::new(4.0 * t, 0.1 * t * t, 0.0))
-                    .unwrap_or_else(|_| Transform3::identity());
+            let ego = Transform3::from_parts(lidar_yaw(0.02 * t), Vec3::new(4.0 * t, 0.1 * t * t, 0.0))
+                .unwrap_or_else(|_| Transform3::identity());
             let radar_from_odom = ego.inverse();
             let mut pts: Vec<RadarPoint> = Vec::with_capacity(points);
             let mut objs = Vec::new();

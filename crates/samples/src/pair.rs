@@ -1,35 +1,28 @@
-//! One frame pair → one sample (SPEC §1.3–1.6).
+//! One frame pair → one sample (SPEC §1.3–1.7).
 
 use cmflow_geometry::{Transform3, Vec3};
+use cmflow_supervision::camera::camera_cue;
 use cmflow_supervision::{BoxFlow, BoxFlowStats, FrameBoxes, box_flow, ground_truth};
-use cmflow_vod::frame_name;
+use cmflow_vod::{FlowField, frame_name};
 
 use crate::frame::{LabelledBoxes, RadarFrame};
 use crate::{PrepareConfig, Sample, SampleInfo};
 
-/// What the boxes of a pair are used for.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum BoxUse {
-    /// No boxes (train without tracks).
-    None,
-    /// Annotated boxes → `gt_flow`, `gt_static` (val/test).
-    GroundTruth,
-    /// LiDAR tracks → `fg_mask`, `fg_flow`, `fg_score` (train).
-    Tracks,
-}
-
 /// Builds the sample of the pair `(f1, f2)`, or `None` when either cloud is empty after
-/// filtering (such pairs are skipped and counted). `dt` is the frame interval to record.
+/// filtering (such pairs are skipped and counted). Ground truth comes from annotations on both
+/// frames, foreground labels from tracks on both frames, the camera cue from `flow`.
+/// Returns the box statistics of the annotations and of the tracks.
 pub fn build_sample(
     clip: &str,
     f1: &RadarFrame,
     f2: &RadarFrame,
     dt: f64,
-    use_boxes: BoxUse,
+    flow: Option<&FlowField>,
     config: &PrepareConfig,
-) -> (Option<Sample>, BoxFlowStats) {
+) -> (Option<Sample>, BoxFlowStats, BoxFlowStats) {
+    let none = BoxFlowStats::default();
     if f1.points.is_empty() || f2.points.is_empty() {
-        return (None, BoxFlowStats::default());
+        return (None, none, none);
     }
     // odom_radar_k maps radar k → odom; T = odom_radar_2⁻¹ · odom_radar_1 maps radar 1 → radar 2.
     let radar2_from_radar1: Transform3 = f2.odom_from_radar.inverse() * f1.odom_from_radar;
@@ -38,44 +31,46 @@ pub fn build_sample(
         .iter()
         .map(|p| Vec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
         .collect();
-    let mut sample = Sample {
-        info: SampleInfo {
-            id: format!("{clip}/{}_{}", frame_name(f1.frame), frame_name(f2.frame)),
-            clip: clip.to_owned(),
-            frame1: f1.frame,
-            frame2: f2.frame,
-            dt,
-            pose_filled: f1.pose_filled || f2.pose_filled,
-        },
-        pc1: f1.points.clone(),
-        pc2: f2.points.clone(),
-        radar2_from_radar1: radar2_from_radar1.to_row_major().map(|v| v as f32),
-        gt_flow: None,
-        gt_static: None,
-        fg_mask: None,
-        fg_flow: None,
-        fg_score: None,
+    let info = SampleInfo {
+        id: format!("{clip}/{}_{}", frame_name(f1.frame), frame_name(f2.frame)),
+        clip: clip.to_owned(),
+        frame1: f1.frame,
+        frame2: f2.frame,
+        dt,
+        pose_filled: f1.pose_filled || f2.pose_filled,
     };
-    let (Some(b1), Some(b2)) = (&f1.boxes, &f2.boxes) else {
-        return (Some(sample), BoxFlowStats::default());
-    };
-    let (boxes, stats) = box_flow(
-        &xyz,
-        &frame_boxes(b1),
-        &frame_boxes(b2),
-        config.compat.box_centre(),
-        config.max_box_flow,
+    let mut sample = Sample::new(
+        info,
+        f1.points.clone(),
+        f2.points.clone(),
+        radar2_from_radar1.to_row_major().map(|v| v as f32),
     );
-    match use_boxes {
-        BoxUse::None => {}
-        BoxUse::GroundTruth => {
-            let gt = ground_truth(&xyz, &radar2_from_radar1, &boxes, config.moving_threshold);
-            sample.gt_flow = Some(gt.flow.iter().map(to_f32).collect());
-            sample.gt_static = Some(gt.is_static.iter().map(|s| u8::from(*s)).collect());
-        }
-        BoxUse::Tracks => store_tracks(&mut sample, &boxes),
+    let centre = config.compat.box_centre();
+    let pair_flow = |b1: &LabelledBoxes, b2: &LabelledBoxes| {
+        box_flow(&xyz, &frame_boxes(b1), &frame_boxes(b2), centre, config.max_box_flow)
+    };
+    let mut gt_stats = none;
+    if let (Some(a1), Some(a2)) = (&f1.annotations, &f2.annotations) {
+        let (boxes, stats) = pair_flow(a1, a2);
+        let gt = ground_truth(&xyz, &radar2_from_radar1, &boxes, config.moving_threshold);
+        sample.gt_flow = Some(gt.flow.iter().map(to_f32).collect());
+        sample.gt_static = Some(gt.is_static.iter().map(|s| u8::from(*s)).collect());
+        sample.gt_fg = Some(boxes.foreground.iter().map(|f| u8::from(*f)).collect());
+        gt_stats = stats;
     }
-    (Some(sample), stats)
+    let mut track_stats = none;
+    if let (Some(t1), Some(t2)) = (&f1.tracks, &f2.tracks) {
+        let (boxes, stats) = pair_flow(t1, t2);
+        store_tracks(&mut sample, &boxes);
+        track_stats = stats;
+    }
+    if let Some(flow) = flow {
+        let cue = camera_cue(&xyz, &f1.calib, flow, config.compat);
+        sample.radar_uv = Some(cue.pixel);
+        sample.opt_flow = Some(cue.flow);
+        sample.opt_valid = Some(cue.valid.iter().map(|v| u8::from(*v)).collect());
+    }
+    (Some(sample), gt_stats, track_stats)
 }
 
 fn store_tracks(sample: &mut Sample, boxes: &BoxFlow) {

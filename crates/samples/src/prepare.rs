@@ -5,19 +5,19 @@ use std::path::PathBuf;
 
 use rayon::prelude::*;
 
-use cmflow_supervision::BoxFlowStats;
+use cmflow_supervision::camera::{CameraError, FlowSource, pair_flow};
+use cmflow_supervision::lidar::{LidarError, TrackSource, TrackingQuality, clip_tracks, tracking_quality};
+use cmflow_supervision::{BoxFlowStats, MotionLabelParams};
 use cmflow_vod::{
-    ClipRange, ClipSet, FrameId, Split, VodError, VodLayout, frame_name, read_clip_poses,
-    read_timestamps,
+    ClipRange, ClipSet, FlowField, FrameId, ObjectLabel, Split, VodError, VodLayout, frame_name, read_clip_poses,
+    read_labels, read_timestamps,
 };
 
-use crate::frame::{FrameRequest, RadarFrame, load_frame};
-use crate::pair::{BoxUse, build_sample};
+use crate::frame::{AnnotationFile, FrameRequest, RadarFrame, frame_image_size, load_frame};
+use crate::pair::build_sample;
+use crate::quality::{PseudoLabelQuality, pseudo_label_quality};
 use crate::store::{FORMAT, VERSION};
-use crate::{
-    Manifest, ManifestEntry, PrepareConfig, Sample, SampleError, SampleStore, SkippedPair,
-    SplitSummary,
-};
+use crate::{Manifest, ManifestEntry, PrepareConfig, Sample, SampleError, SampleStore, SkippedPair, SplitSummary};
 
 /// Why `prepare` stopped.
 #[derive(Debug, thiserror::Error)]
@@ -28,6 +28,14 @@ pub enum PrepareError {
     Sample(#[from] SampleError),
     #[error("invalid configuration: {0}")]
     Config(String),
+    #[error("LiDAR tracks of clip {clip}: {source}")]
+    Lidar {
+        clip: String,
+        #[source]
+        source: LidarError,
+    },
+    #[error(transparent)]
+    Camera(#[from] CameraError),
     #[error(
         "{store}: this store was prepared with a different configuration (see its prepare.toml); \
          use another --out, or delete the store to start over"
@@ -51,8 +59,10 @@ pub struct PrepareOptions {
     pub store: PathBuf,
     pub splits: Vec<Split>,
     pub clips: ClipSet,
-    /// `label_track_pre`-style folder of LiDAR tracks (`<clip>/<frame>.txt`) for the train split.
-    pub tracks: Option<PathBuf>,
+    /// Where the train split's LiDAR object tracks come from (`None`: no LiDAR cue).
+    pub tracks: Option<TrackSource>,
+    /// Where the train split's optical flow comes from (`None`: no camera cue).
+    pub flow: Option<FlowSource>,
     pub config: PrepareConfig,
 }
 
@@ -72,8 +82,14 @@ pub struct PrepareReport {
     /// Samples written by this run and samples found from an earlier run.
     pub written: usize,
     pub reused: usize,
-    /// Box statistics of this run (boxes whose track id is absent in the next frame etc.).
+    /// Box statistics of this run's annotations (boxes whose track id is absent in the next
+    /// frame etc.) and of its LiDAR tracks.
     pub boxes: BoxFlowStats,
+    pub track_boxes: BoxFlowStats,
+    /// Pairs of this run whose camera cue was absent (missing image or flow file).
+    pub camera_absent: usize,
+    /// Pseudo-label quality of the train split against ground truth, when it has both.
+    pub quality: Option<PseudoLabelQuality>,
     /// Points dropped for NaN/inf coordinates in the frames this run read.
     pub dropped_non_finite: usize,
     /// Whether pair intervals came from timestamps.
@@ -87,8 +103,14 @@ struct ClipOutcome {
     written: usize,
     reused: usize,
     boxes: BoxFlowStats,
+    track_boxes: BoxFlowStats,
+    camera_absent: usize,
     dropped_non_finite: usize,
+    tracking: Option<TrackingQuality>,
 }
+
+/// Per-frame track labels of a clip, and the tracker's agreement with annotations.
+type ClipTrackLabels = (Vec<Vec<ObjectLabel>>, Option<TrackingQuality>);
 
 struct Job<'a> {
     layout: &'a VodLayout,
@@ -101,10 +123,7 @@ struct Job<'a> {
 /// Runs the preparation. Every sample file is written atomically and finished samples are
 /// reused on a rerun, so an interrupted run can simply be started again. A labelled split
 /// without a single moving point is an error (after its manifest is written).
-pub fn prepare(
-    options: &PrepareOptions,
-    progress: &(dyn Fn(Progress) + Sync),
-) -> Result<PrepareReport, PrepareError> {
+pub fn prepare(options: &PrepareOptions, progress: &(dyn Fn(Progress) + Sync)) -> Result<PrepareReport, PrepareError> {
     options.config.validate().map_err(PrepareError::Config)?;
     let layout = VodLayout::new(&options.root);
     let store = SampleStore::new(&options.store);
@@ -129,6 +148,9 @@ pub fn prepare(
         written: 0,
         reused: 0,
         boxes: BoxFlowStats::default(),
+        track_boxes: BoxFlowStats::default(),
+        camera_absent: 0,
+        quality: None,
         dropped_non_finite: 0,
         timestamps: timestamps.is_some(),
     };
@@ -141,13 +163,22 @@ pub fn prepare(
             .collect::<Result<Vec<_>, _>>()?;
         let mut entries = Vec::new();
         let mut skipped = Vec::new();
+        let mut tracking: Option<TrackingQuality> = None;
         for o in outcomes {
             entries.extend(o.entries);
             skipped.extend(o.skipped);
             report.written += o.written;
             report.reused += o.reused;
             report.boxes += o.boxes;
+            report.track_boxes += o.track_boxes;
+            report.camera_absent += o.camera_absent;
             report.dropped_non_finite += o.dropped_non_finite;
+            if let Some(t) = o.tracking {
+                *tracking.get_or_insert_with(TrackingQuality::default) += t;
+            }
+        }
+        if split == Split::Train {
+            report.quality = train_quality(&store, &entries, &options.config, tracking)?;
         }
         let summary = SplitSummary::from_entries(split, &entries, skipped.len());
         store.write_manifest(&Manifest {
@@ -160,11 +191,7 @@ pub fn prepare(
             samples: entries,
             skipped,
         })?;
-        if split.is_labelled()
-            && summary.pairs > 0
-            && summary.moving_points == 0
-            && failure.is_none()
-        {
+        if split.is_labelled() && summary.pairs > 0 && summary.moving_points == 0 && failure.is_none() {
             failure = Some(PrepareError::NoMovingPoints {
                 split,
                 pairs: summary.pairs,
@@ -178,6 +205,31 @@ pub fn prepare(
     }
 }
 
+/// Scores the train split's pseudo labels against its ground truth, when it has both.
+fn train_quality(
+    store: &SampleStore,
+    entries: &[ManifestEntry],
+    config: &PrepareConfig,
+    tracking: Option<TrackingQuality>,
+) -> Result<Option<PseudoLabelQuality>, PrepareError> {
+    if !entries.iter().any(|e| e.moving.is_some()) {
+        return Ok(None);
+    }
+    let samples = entries
+        .iter()
+        .filter(|e| e.moving.is_some())
+        .map(|e| Sample::read(&store.split_dir(Split::Train).join(&e.file)))
+        .collect::<Result<Vec<_>, _>>()?;
+    let params = MotionLabelParams {
+        lidar_threshold: config.moving_threshold,
+        ..MotionLabelParams::default()
+    };
+    Ok(pseudo_label_quality(&samples, &params).map(|mut q| {
+        q.tracking = tracking;
+        q
+    }))
+}
+
 /// Writes the resolved configuration next to the store, or checks that an existing store was
 /// made with the same one (a resumed run must not mix configurations).
 fn claim_store(store: &SampleStore, config: &PrepareConfig) -> Result<(), PrepareError> {
@@ -185,10 +237,9 @@ fn claim_store(store: &SampleStore, config: &PrepareConfig) -> Result<(), Prepar
     let path = store.config_path();
     match std::fs::read_to_string(&path) {
         Ok(existing) => {
-            let existing: PrepareConfig =
-                toml::from_str(&existing).map_err(|_| PrepareError::ConfigMismatch {
-                    store: store.root().to_owned(),
-                })?;
+            let existing: PrepareConfig = toml::from_str(&existing).map_err(|_| PrepareError::ConfigMismatch {
+                store: store.root().to_owned(),
+            })?;
             if &existing != config {
                 return Err(PrepareError::ConfigMismatch {
                     store: store.root().to_owned(),
@@ -215,28 +266,81 @@ fn load_timestamps(layout: &VodLayout) -> Result<Option<BTreeMap<FrameId, f64>>,
 }
 
 impl Job<'_> {
-    fn box_use(&self, split: Split) -> BoxUse {
-        match (split.is_labelled(), &self.options.tracks) {
-            (true, _) => BoxUse::GroundTruth,
-            (false, Some(_)) => BoxUse::Tracks,
-            (false, None) => BoxUse::None,
+    /// Where a frame's annotations are: required for val/test, optional for train (used for
+    /// ground truth and the pseudo-label quality report when present).
+    fn annotation_file(&self, split: Split, frame: FrameId) -> AnnotationFile {
+        let file = format!("{}.txt", frame_name(frame));
+        let path = match &self.options.config.label_dir {
+            Some(dir) if dir.is_absolute() => dir.join(file),
+            Some(dir) => self.layout.root().join(dir).join(file),
+            None => self.layout.label(frame),
+        };
+        AnnotationFile {
+            path,
+            required: split.is_labelled(),
         }
     }
 
-    fn label_path(&self, split: Split, clip: &str, frame: FrameId) -> Option<PathBuf> {
-        let file = format!("{}.txt", frame_name(frame));
-        match self.box_use(split) {
-            BoxUse::None => None,
-            BoxUse::Tracks => self
-                .options
-                .tracks
-                .as_ref()
-                .map(|t| t.join(clip).join(file)),
-            BoxUse::GroundTruth => Some(match &self.options.config.label_dir {
-                Some(dir) if dir.is_absolute() => dir.join(file),
-                Some(dir) => self.layout.root().join(dir).join(file),
-                None => self.layout.label(frame),
-            }),
+    /// The train split's LiDAR tracks for a whole clip, and their agreement with annotations.
+    fn tracks(
+        &self,
+        clip: &str,
+        frames: &[FrameId],
+        world_from_camera: &[cmflow_geometry::Transform3],
+    ) -> Result<Option<ClipTrackLabels>, PrepareError> {
+        let Some(source) = &self.options.tracks else {
+            return Ok(None);
+        };
+        let source = match source {
+            TrackSource::Detector(config) => {
+                // The detector keeps objects in the camera view; it needs the real image size.
+                let mut config = config.clone();
+                if let Some(&first) = frames.first() {
+                    let (w, h) = frame_image_size(self.layout, first, &self.options.config)?;
+                    (config.image_width, config.image_height) = (w, h);
+                }
+                TrackSource::Detector(config)
+            }
+            other => other.clone(),
+        };
+        let tracks = clip_tracks(
+            self.layout,
+            clip,
+            frames,
+            world_from_camera,
+            &source,
+            &self.options.config.tracker,
+        )
+        .map_err(|source| PrepareError::Lidar {
+            clip: clip.to_owned(),
+            source,
+        })?;
+        if tracks.dropped_detections > 0 {
+            tracing::warn!(
+                "{clip}: {} detections dropped for NaN or negative sizes",
+                tracks.dropped_detections
+            );
+        }
+        let annotations: Option<Vec<Vec<ObjectLabel>>> = frames
+            .iter()
+            .map(|&f| read_labels(&self.annotation_file(Split::Train, f).path).ok())
+            .collect();
+        let quality = annotations.map(|a| tracking_quality(&tracks.labels, &a));
+        Ok(Some((tracks.labels, quality)))
+    }
+
+    /// The optical flow of a train pair, or `None` when the cue is absent (logged).
+    fn flow(&self, f1: FrameId, f2: FrameId) -> Result<Option<FlowField>, PrepareError> {
+        let Some(source) = &self.options.flow else {
+            return Ok(None);
+        };
+        match pair_flow(self.layout, f1, f2, source) {
+            Ok(flow) => Ok(Some(flow)),
+            Err(e @ CameraError::Absent { .. }) => {
+                tracing::warn!("{e}");
+                Ok(None)
+            }
+            Err(e) => Err(e.into()),
         }
     }
 
@@ -258,12 +362,7 @@ impl Job<'_> {
         }
     }
 
-    fn clip(
-        &self,
-        split: Split,
-        clip: &str,
-        range: ClipRange,
-    ) -> Result<ClipOutcome, PrepareError> {
+    fn clip(&self, split: Split, clip: &str, range: ClipRange) -> Result<ClipOutcome, PrepareError> {
         let frames = range.frames();
         let mut outcome = ClipOutcome::default();
         // Reuse finished samples; only the frames of missing pairs are read.
@@ -291,6 +390,14 @@ impl Job<'_> {
             return Ok(outcome);
         }
         let poses = read_clip_poses(self.layout, &frames)?;
+        let tracks = if split == Split::Train {
+            self.tracks(clip, &frames, &poses.odom_from_camera)?
+        } else {
+            None
+        };
+        if let Some((_, quality)) = &tracks {
+            outcome.tracking = *quality;
+        }
         let needed: BTreeSet<usize> = todo.iter().flat_map(|&i| [i, i + 1]).collect();
         let loaded: BTreeMap<usize, RadarFrame> = needed
             .par_iter()
@@ -299,8 +406,8 @@ impl Job<'_> {
                     frame: frames[i],
                     odom_from_camera: poses.odom_from_camera[i],
                     pose_filled: poses.is_filled(i),
-                    label_path: self.label_path(split, clip, frames[i]),
-                    labels_required: split.is_labelled(),
+                    annotations: Some(self.annotation_file(split, frames[i])),
+                    tracks: tracks.as_ref().map(|(labels, _)| labels[i].clone()),
                     time: self.timestamps.and_then(|t| t.get(&frames[i]).copied()),
                     config: &self.options.config,
                 };
@@ -308,19 +415,27 @@ impl Job<'_> {
             })
             .collect::<Result<_, _>>()?;
         outcome.dropped_non_finite = loaded.values().map(|f| f.dropped_non_finite).sum();
-        let built: Vec<(usize, Option<Sample>, BoxFlowStats)> = todo
+        type Built = (usize, Option<Sample>, BoxFlowStats, BoxFlowStats, bool);
+        let built: Vec<Built> = todo
             .par_iter()
             .map(|&i| {
                 let (f1, f2) = (&loaded[&i], &loaded[&(i + 1)]);
                 let dt = self.dt(f1.frame, f2.frame);
-                let (sample, stats) =
-                    build_sample(clip, f1, f2, dt, self.box_use(split), &self.options.config);
-                (i, sample, stats)
+                let flow = if split == Split::Train {
+                    self.flow(f1.frame, f2.frame)?
+                } else {
+                    None
+                };
+                let camera_absent = split == Split::Train && self.options.flow.is_some() && flow.is_none();
+                let (sample, gt, tracked) = build_sample(clip, f1, f2, dt, flow.as_ref(), &self.options.config);
+                Ok((i, sample, gt, tracked, camera_absent))
             })
-            .collect();
-        for (i, sample, stats) in built {
+            .collect::<Result<_, PrepareError>>()?;
+        for (i, sample, gt_stats, track_stats, camera_absent) in built {
             let (f1, f2) = (frames[i], frames[i + 1]);
-            outcome.boxes += stats;
+            outcome.boxes += gt_stats;
+            outcome.track_boxes += track_stats;
+            outcome.camera_absent += usize::from(camera_absent);
             match sample {
                 Some(sample) => {
                     sample.write(&self.store.sample_path(split, clip, f1, f2))?;

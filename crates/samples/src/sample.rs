@@ -53,6 +53,14 @@ pub struct Sample {
     pub fg_flow: Option<Vec<[f32; 3]>>,
     /// `[N]` the track's confidence score for foreground points, 0 elsewhere.
     pub fg_score: Option<Vec<f32>>,
+    /// `[N]` 1 = inside an annotated box (val/test, and train when annotations exist).
+    pub gt_fg: Option<Vec<u8>>,
+    /// `[N, 2]` pixel of each pc1 point in the frame-1 image (train, camera cue).
+    pub radar_uv: Option<Vec<[f32; 2]>>,
+    /// `[N, 2]` optical flow at that pixel, frame-1 image → frame-2 image (train, camera cue).
+    pub opt_flow: Option<Vec<[f32; 2]>>,
+    /// `[N]` 1 = the point projects into the image and its flow is finite.
+    pub opt_valid: Option<Vec<u8>>,
 }
 
 fn f32_bytes(values: impl IntoIterator<Item = f32>) -> Vec<u8> {
@@ -60,6 +68,25 @@ fn f32_bytes(values: impl IntoIterator<Item = f32>) -> Vec<u8> {
 }
 
 impl Sample {
+    /// A sample with the always-present fields; every optional key absent.
+    pub fn new(info: SampleInfo, pc1: Vec<[f32; 5]>, pc2: Vec<[f32; 5]>, radar2_from_radar1: [f32; 16]) -> Self {
+        Self {
+            info,
+            pc1,
+            pc2,
+            radar2_from_radar1,
+            gt_flow: None,
+            gt_static: None,
+            fg_mask: None,
+            fg_flow: None,
+            fg_score: None,
+            gt_fg: None,
+            radar_uv: None,
+            opt_flow: None,
+            opt_valid: None,
+        }
+    }
+
     /// Tensor names present in this sample, in file order.
     pub fn keys(&self) -> Vec<&'static str> {
         let mut keys = vec!["pc1", "pc2", "radar2_from_radar1"];
@@ -69,21 +96,18 @@ impl Sample {
             ("fg_mask", self.fg_mask.is_some()),
             ("fg_flow", self.fg_flow.is_some()),
             ("fg_score", self.fg_score.is_some()),
+            ("gt_fg", self.gt_fg.is_some()),
+            ("radar_uv", self.radar_uv.is_some()),
+            ("opt_flow", self.opt_flow.is_some()),
+            ("opt_valid", self.opt_valid.is_some()),
         ];
-        keys.extend(
-            optional
-                .iter()
-                .filter(|(_, present)| *present)
-                .map(|(k, _)| *k),
-        );
+        keys.extend(optional.iter().filter(|(_, present)| *present).map(|(k, _)| *k));
         keys
     }
 
     /// Number of moving points, when the sample has ground truth.
     pub fn moving_points(&self) -> Option<usize> {
-        self.gt_static
-            .as_ref()
-            .map(|s| s.iter().filter(|v| **v == 0).count())
+        self.gt_static.as_ref().map(|s| s.iter().filter(|v| **v == 0).count())
     }
 
     /// Encodes as safetensors bytes.
@@ -132,12 +156,23 @@ impl Sample {
             ));
         }
         if let Some(s) = &self.fg_score {
-            tensors.push((
-                "fg_score",
-                Dtype::F32,
-                vec![s.len()],
-                f32_bytes(s.iter().copied()),
-            ));
+            tensors.push(("fg_score", Dtype::F32, vec![s.len()], f32_bytes(s.iter().copied())));
+        }
+        if let Some(m) = &self.gt_fg {
+            tensors.push(("gt_fg", Dtype::U8, vec![m.len()], m.clone()));
+        }
+        for (name, pairs) in [("radar_uv", &self.radar_uv), ("opt_flow", &self.opt_flow)] {
+            if let Some(p) = pairs {
+                tensors.push((
+                    name,
+                    Dtype::F32,
+                    vec![p.len(), 2],
+                    f32_bytes(p.iter().flatten().copied()),
+                ));
+            }
+        }
+        if let Some(m) = &self.opt_valid {
+            tensors.push(("opt_valid", Dtype::U8, vec![m.len()], m.clone()));
         }
         for (name, _, shape, _) in &tensors {
             if !["pc2", "radar2_from_radar1"].contains(name) && shape[0] != n {
@@ -146,9 +181,7 @@ impl Sample {
         }
         let views = tensors
             .iter()
-            .map(|(name, dtype, shape, data)| {
-                TensorView::new(*dtype, shape.clone(), data).map(|v| (*name, v))
-            })
+            .map(|(name, dtype, shape, data)| TensorView::new(*dtype, shape.clone(), data).map(|v| (*name, v)))
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| e.to_string())?;
         let info = serde_json::to_string(&self.info).map_err(|e| e.to_string())?;
@@ -180,17 +213,14 @@ impl Sample {
 
     /// Decodes safetensors bytes.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, String> {
-        let (_, metadata) = SafeTensors::read_metadata(bytes)
-            .map_err(|e| format!("not a safetensors file: {e}"))?;
+        let (_, metadata) = SafeTensors::read_metadata(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
         let info_json = metadata
             .metadata()
             .as_ref()
             .and_then(|m| m.get("cmflow"))
             .ok_or("no `cmflow` metadata: not a cmflow sample")?;
-        let info: SampleInfo =
-            serde_json::from_str(info_json).map_err(|e| format!("bad sample metadata: {e}"))?;
-        let st =
-            SafeTensors::deserialize(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
+        let info: SampleInfo = serde_json::from_str(info_json).map_err(|e| format!("bad sample metadata: {e}"))?;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| format!("not a safetensors file: {e}"))?;
         let pc1 = rows::<5>(&st, "pc1")?.ok_or("missing pc1")?;
         let n = pc1.len();
         let pc2 = rows::<5>(&st, "pc2")?.ok_or("missing pc2")?;
@@ -212,6 +242,10 @@ impl Sample {
             fg_mask: bytes_1d(&st, "fg_mask")?,
             fg_flow: rows::<3>(&st, "fg_flow")?,
             fg_score: rows::<1>(&st, "fg_score")?.map(|v| v.into_iter().map(|[x]| x).collect()),
+            gt_fg: bytes_1d(&st, "gt_fg")?,
+            radar_uv: rows::<2>(&st, "radar_uv")?,
+            opt_flow: rows::<2>(&st, "opt_flow")?,
+            opt_valid: bytes_1d(&st, "opt_valid")?,
         };
         let per_point = [
             ("gt_flow", sample.gt_flow.as_ref().map(Vec::len)),
@@ -219,6 +253,10 @@ impl Sample {
             ("fg_mask", sample.fg_mask.as_ref().map(Vec::len)),
             ("fg_flow", sample.fg_flow.as_ref().map(Vec::len)),
             ("fg_score", sample.fg_score.as_ref().map(Vec::len)),
+            ("gt_fg", sample.gt_fg.as_ref().map(Vec::len)),
+            ("radar_uv", sample.radar_uv.as_ref().map(Vec::len)),
+            ("opt_flow", sample.opt_flow.as_ref().map(Vec::len)),
+            ("opt_valid", sample.opt_valid.as_ref().map(Vec::len)),
         ];
         for (name, len) in per_point {
             if let Some(len) = len.filter(|len| *len != n) {
@@ -303,6 +341,10 @@ mod tests {
             fg_mask: None,
             fg_flow: None,
             fg_score: None,
+            gt_fg: Some(vec![0; n]),
+            radar_uv: Some(vec![[3.5, 4.0]; n]),
+            opt_flow: Some(vec![[-1.0, 0.25]; n]),
+            opt_valid: Some(vec![1; n]),
         }
     }
 
@@ -315,7 +357,17 @@ mod tests {
         assert_eq!(s.moving_points(), Some(4));
         assert_eq!(
             s.keys(),
-            ["pc1", "pc2", "radar2_from_radar1", "gt_flow", "gt_static"]
+            [
+                "pc1",
+                "pc2",
+                "radar2_from_radar1",
+                "gt_flow",
+                "gt_static",
+                "gt_fg",
+                "radar_uv",
+                "opt_flow",
+                "opt_valid"
+            ]
         );
     }
 

@@ -64,8 +64,7 @@ impl SplitSummary {
         let labelled: Vec<&ManifestEntry> = entries.iter().filter(|e| e.moving.is_some()).collect();
         let moving_points: usize = labelled.iter().filter_map(|e| e.moving).sum();
         let labelled_total: usize = labelled.iter().map(|e| e.n1).sum();
-        let tracked: Vec<&ManifestEntry> =
-            entries.iter().filter(|e| e.foreground.is_some()).collect();
+        let tracked: Vec<&ManifestEntry> = entries.iter().filter(|e| e.foreground.is_some()).collect();
         let fg: usize = tracked.iter().filter_map(|e| e.foreground).sum();
         let tracked_total: usize = tracked.iter().map(|e| e.n1).sum();
         let mut clips: Vec<&str> = entries.iter().map(|e| e.clip.as_str()).collect();
@@ -75,11 +74,9 @@ impl SplitSummary {
             clips: clips.len(),
             pairs: entries.len(),
             points_per_frame: Distribution::of(&counts),
-            moving_fraction: (!labelled.is_empty())
-                .then(|| moving_points as f64 / labelled_total.max(1) as f64),
+            moving_fraction: (!labelled.is_empty()).then(|| moving_points as f64 / labelled_total.max(1) as f64),
             moving_points,
-            foreground_fraction: (!tracked.is_empty())
-                .then(|| fg as f64 / tracked_total.max(1) as f64),
+            foreground_fraction: (!tracked.is_empty()).then(|| fg as f64 / tracked_total.max(1) as f64),
             pose_filled_pairs: entries.iter().filter(|e| e.pose_filled).count(),
             skipped_empty,
         }
@@ -101,12 +98,7 @@ impl std::fmt::Display for SplitSummary {
             p.mean
         )?;
         match self.moving_fraction {
-            Some(m) => write!(
-                f,
-                "   moving {:.1} % ({} points)",
-                100.0 * m,
-                self.moving_points
-            )?,
+            Some(m) => write!(f, "   moving {:.1} % ({} points)", 100.0 * m, self.moving_points)?,
             None => write!(f, "   moving n/a (no ground truth)")?,
         }
         if let Some(fg) = self.foreground_fraction {
@@ -116,11 +108,7 @@ impl std::fmt::Display for SplitSummary {
             write!(f, "   skipped {} empty pair(s)", self.skipped_empty)?;
         }
         if self.pose_filled_pairs > 0 {
-            write!(
-                f,
-                "   {} pair(s) with a filled-in pose",
-                self.pose_filled_pairs
-            )?;
+            write!(f, "   {} pair(s) with a filled-in pose", self.pose_filled_pairs)?;
         }
         Ok(())
     }

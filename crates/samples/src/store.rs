@@ -48,10 +48,7 @@ impl ManifestEntry {
             n2: sample.pc2.len(),
             keys: sample.keys().into_iter().map(String::from).collect(),
             moving: sample.moving_points(),
-            foreground: sample
-                .fg_mask
-                .as_ref()
-                .map(|m| m.iter().filter(|v| **v == 1).count()),
+            foreground: sample.fg_mask.as_ref().map(|m| m.iter().filter(|v| **v == 1).count()),
             dt: sample.info.dt,
             pose_filled: sample.info.pose_filled,
         }
@@ -102,20 +99,10 @@ impl SampleStore {
 
     /// Sample file path relative to the split folder.
     pub fn relative_sample_path(clip: &str, frame1: FrameId, frame2: FrameId) -> String {
-        format!(
-            "{clip}/{}_{}.safetensors",
-            frame_name(frame1),
-            frame_name(frame2)
-        )
+        format!("{clip}/{}_{}.safetensors", frame_name(frame1), frame_name(frame2))
     }
 
-    pub fn sample_path(
-        &self,
-        split: Split,
-        clip: &str,
-        frame1: FrameId,
-        frame2: FrameId,
-    ) -> PathBuf {
+    pub fn sample_path(&self, split: Split, clip: &str, frame1: FrameId, frame2: FrameId) -> PathBuf {
         self.split_dir(split)
             .join(Self::relative_sample_path(clip, frame1, frame2))
     }
@@ -144,8 +131,7 @@ impl SampleStore {
             message,
         };
         let text = std::fs::read_to_string(&path).map_err(|e| invalid(e.to_string()))?;
-        let manifest: Manifest =
-            serde_json::from_str(&text).map_err(|e| invalid(format!("invalid manifest: {e}")))?;
+        let manifest: Manifest = serde_json::from_str(&text).map_err(|e| invalid(format!("invalid manifest: {e}")))?;
         if manifest.format != FORMAT || manifest.version != VERSION {
             return Err(invalid(format!(
                 "unsupported store format {} v{} (this cmflow reads {FORMAT} v{VERSION})",

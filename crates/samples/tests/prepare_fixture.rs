@@ -4,12 +4,8 @@
 use std::path::Path;
 
 use cmflow_geometry::{Transform3, Vec3};
-use cmflow_samples::fixture::{
-    self, FixtureFrame, FixtureObject, lidar_yaw, radar_point, upright_box,
-};
-use cmflow_samples::{
-    PrepareConfig, PrepareError, PrepareOptions, Progress, Sample, SampleStore, prepare,
-};
+use cmflow_samples::fixture::{self, FixtureFrame, FixtureObject, lidar_yaw, radar_point, upright_box};
+use cmflow_samples::{PrepareConfig, PrepareError, PrepareOptions, Progress, Sample, SampleStore, prepare};
 use cmflow_supervision::Compat;
 use cmflow_vod::{ClipSet, ObjectClass, Split, VodLayout};
 
@@ -43,9 +39,7 @@ fn two_frames() -> TwoFrames {
         .unwrap();
         back * Transform3::from_parts(lidar_yaw(0.04), Vec3::zeros()).unwrap() * to_origin
     };
-    let car2 = car1_odom
-        .transformed(&car_motion_odom)
-        .transformed(&ego2.inverse());
+    let car2 = car1_odom.transformed(&car_motion_odom).transformed(&ego2.inverse());
     let parked1 = upright_box(Vec3::new(25.0, -4.0, -0.5), -0.2, size);
     let parked2 = parked1.transformed(&(ego2.inverse() * ego1));
     let gone1 = upright_box(Vec3::new(30.0, 6.0, -0.5), 1.0, size);
@@ -55,9 +49,7 @@ fn two_frames() -> TwoFrames {
         points.push(radar_point(p, 0.0));
         points.len() - 1
     };
-    let local = |b: &cmflow_geometry::OrientedBox, x: f64, y: f64, z: f64| {
-        b.centre + b.rotation * Vec3::new(x, y, z)
-    };
+    let local = |b: &cmflow_geometry::OrientedBox, x: f64, y: f64, z: f64| b.centre + b.rotation * Vec3::new(x, y, z);
     let lower: Vec<usize> = [(-1.5, 0.5, -0.6), (0.0, -0.7, -0.3), (1.8, 0.0, -0.1)]
         .iter()
         .map(|&(x, y, z)| idx(&mut points, local(&car1, x, y, z)))
@@ -125,6 +117,7 @@ fn options(root: &Path, store: &Path, clips: ClipSet, compat: Compat) -> Prepare
         splits: vec![Split::Test],
         clips,
         tracks: None,
+        flow: None,
         config: PrepareConfig {
             compat,
             image_size: Some([1936, 1216]),
@@ -154,15 +147,9 @@ fn ground_truth_of_a_known_motion_in_both_compat_settings() {
         let report = prepare(&options(&root, &store, clips.clone(), compat), &quiet).unwrap();
         assert_eq!(report.dropped_non_finite, 1);
         assert_eq!(report.boxes.unmatched, 1, "the track that ends is skipped");
-        let sample =
-            Sample::read(&SampleStore::new(&store).sample_path(Split::Test, "c", 100, 101))
-                .unwrap();
+        let sample = Sample::read(&SampleStore::new(&store).sample_path(Split::Test, "c", 100, 101)).unwrap();
         assert_eq!(sample.pc1.len(), 11, "FoV, height and NaN filters");
-        let t: Vec<f64> = sample
-            .radar2_from_radar1
-            .iter()
-            .map(|x| *x as f64)
-            .collect();
+        let t: Vec<f64> = sample.radar2_from_radar1.iter().map(|x| *x as f64).collect();
         let t = Transform3::from_row_major(&t).unwrap();
         assert!((t.matrix() - radar2_from_radar1.matrix()).abs().max() < 1e-6);
 
@@ -182,11 +169,7 @@ fn ground_truth_of_a_known_motion_in_both_compat_settings() {
             };
             let err = (v(&flow[i]) - expected).norm();
             assert!(err < 1e-5, "{compat:?} point {i}: flow error {err}");
-            assert_eq!(
-                stat[i] == 0,
-                moving.contains(&i),
-                "{compat:?} point {i} moving flag"
-            );
+            assert_eq!(stat[i] == 0, moving.contains(&i), "{compat:?} point {i} moving flag");
         }
         for i in fx.parked.iter().chain(&fx.vanishing).chain(&fx.background) {
             assert_eq!(stat[*i], 1);
@@ -209,19 +192,9 @@ fn no_moving_points_in_a_labelled_split_fails_loudly() {
     let root = dir.path().join("vod");
     fixture::write_layout(&root, &fx.frames, false).unwrap();
     let clips = fixture::split_file(&root, &[("c", 100, 101, "test")]).unwrap();
-    let err = prepare(
-        &options(&root, &dir.path().join("s"), clips, Compat::Fixed),
-        &quiet,
-    )
-    .unwrap_err();
+    let err = prepare(&options(&root, &dir.path().join("s"), clips, Compat::Fixed), &quiet).unwrap_err();
     assert!(
-        matches!(
-            err,
-            PrepareError::NoMovingPoints {
-                split: Split::Test,
-                ..
-            }
-        ),
+        matches!(err, PrepareError::NoMovingPoints { split: Split::Test, .. }),
         "{err}"
     );
     assert!(err.to_string().contains("#16"));
@@ -233,18 +206,12 @@ fn bad_input_gives_errors_that_name_the_file() {
     let dir = tempfile::tempdir().unwrap();
     type Damage = fn(&VodLayout);
     let cases: [(&str, Damage); 5] = [
-        ("truncated", |l| {
-            std::fs::write(l.radar_scan(101), [0u8; 29]).unwrap()
-        }),
-        ("missing calib", |l| {
-            std::fs::remove_file(l.radar_calib(100)).unwrap()
-        }),
+        ("truncated", |l| std::fs::write(l.radar_scan(101), [0u8; 29]).unwrap()),
+        ("missing calib", |l| std::fs::remove_file(l.radar_calib(100)).unwrap()),
         ("malformed pose", |l| {
             std::fs::write(l.pose(101), "{\"odomToCamera\": [1, 2,\n").unwrap()
         }),
-        ("missing label", |l| {
-            std::fs::remove_file(l.label(101)).unwrap()
-        }),
+        ("missing label", |l| std::fs::remove_file(l.label(101)).unwrap()),
         ("label columns", |l| {
             std::fs::write(l.label(100), "Car 1 0 0\n").unwrap()
         }),
@@ -264,10 +231,7 @@ fn bad_input_gives_errors_that_name_the_file() {
             !store.join("test/c/00100_00101.safetensors").exists(),
             "{what}: no partial output"
         );
-        assert!(
-            !store.join("test/manifest.json").exists(),
-            "{what}: no manifest"
-        );
+        assert!(!store.join("test/manifest.json").exists(), "{what}: no manifest");
     }
 }
 
@@ -284,11 +248,7 @@ fn empty_frames_are_skipped_and_counted() {
     let root = dir.path().join("vod");
     fixture::write_layout(&root, &fx.frames, false).unwrap();
     let clips = fixture::split_file(&root, &[("c", 100, 102, "test")]).unwrap();
-    let report = prepare(
-        &options(&root, &dir.path().join("s"), clips, Compat::Fixed),
-        &quiet,
-    )
-    .unwrap();
+    let report = prepare(&options(&root, &dir.path().join("s"), clips, Compat::Fixed), &quiet).unwrap();
     assert_eq!(report.summaries[0].pairs, 1);
     assert_eq!(report.summaries[0].skipped_empty, 1);
 }
@@ -312,11 +272,7 @@ fn rerun_resumes_and_rejects_a_changed_config() {
     std::fs::remove_file(SampleStore::new(&store).manifest_path(Split::Test)).unwrap();
     let second = prepare(&opts, &quiet).unwrap();
     assert_eq!((second.written, second.reused), (1, 9));
-    assert_eq!(
-        std::fs::read(&sample_path).unwrap(),
-        before,
-        "deterministic output"
-    );
+    assert_eq!(std::fs::read(&sample_path).unwrap(), before, "deterministic output");
     assert_eq!(first.summaries, second.summaries);
     opts.config.moving_threshold = 0.1;
     assert!(matches!(
@@ -347,40 +303,33 @@ fn train_split_with_lidar_tracks_stores_foreground_labels() {
     let store = dir.path().join("store");
     let mut opts = options(&root, &store, clips, Compat::Fixed);
     opts.splits = vec![Split::Train];
-    opts.tracks = Some(tracks.clone());
-    prepare(&opts, &quiet).unwrap();
-    let sample =
-        Sample::read(&SampleStore::new(&store).sample_path(Split::Train, "c", 100, 101)).unwrap();
-    assert!(
-        sample.gt_flow.is_none() && sample.gt_static.is_none(),
-        "train has no ground truth"
-    );
+    opts.tracks = Some(cmflow_samples::TrackSource::Precomputed(tracks.clone()));
+    let report = prepare(&opts, &quiet).unwrap();
+    let sample = Sample::read(&SampleStore::new(&store).sample_path(Split::Train, "c", 100, 101)).unwrap();
+    // The fixture has annotations for every frame, so the train sample also carries ground
+    // truth, and prepare scores the pseudo labels against it.
+    assert!(sample.gt_static.is_some() && sample.gt_fg.is_some());
+    let quality = report.quality.expect("quality report");
+    let lidar = quality.lidar.expect("LiDAR label scored");
+    assert_eq!((lidar.true_moving, lidar.false_moving, lidar.missed_moving), (5, 0, 0));
+    assert_eq!(quality.foreground.unwrap().recall(), 1.0);
+    assert!(quality.foreground_flow_epe.unwrap() < 1e-5);
     let fg = sample.fg_mask.as_ref().unwrap();
     let score = sample.fg_score.as_ref().unwrap();
-    let in_tracked_boxes: Vec<usize> = fx
-        .lower
-        .iter()
-        .chain(&fx.upper)
-        .chain(&fx.parked)
-        .copied()
-        .collect();
+    let in_tracked_boxes: Vec<usize> = fx.lower.iter().chain(&fx.upper).chain(&fx.parked).copied().collect();
     for i in 0..sample.pc1.len() {
         assert_eq!(fg[i] == 1, in_tracked_boxes.contains(&i), "point {i}");
         assert_eq!(score[i], if fg[i] == 1 { 0.6 } else { 0.0 });
     }
     let box_flow = fx.ego[1].inverse() * fx.car_motion_odom * fx.ego[0];
     let p = v(&sample.pc1[fx.upper[0]]);
-    assert!(
-        (v(&sample.fg_flow.as_ref().unwrap()[fx.upper[0]]) - (box_flow.apply(&p) - p)).norm()
-            < 1e-5
-    );
+    assert!((v(&sample.fg_flow.as_ref().unwrap()[fx.upper[0]]) - (box_flow.apply(&p) - p)).norm() < 1e-5);
 
     // A frame without a track file has no objects (tracks are optional per frame).
     std::fs::remove_file(tracks.join("c/00101.txt")).unwrap();
     let store2 = dir.path().join("store2");
     opts.store = store2.clone();
     prepare(&opts, &quiet).unwrap();
-    let sample =
-        Sample::read(&SampleStore::new(&store2).sample_path(Split::Train, "c", 100, 101)).unwrap();
+    let sample = Sample::read(&SampleStore::new(&store2).sample_path(Split::Train, "c", 100, 101)).unwrap();
     assert!(sample.fg_mask.unwrap().iter().all(|m| *m == 0));
 }

@@ -1,8 +1,7 @@
 //! The sample path on the real VoD frames of `../shared/data/vod-example`.
 
 use cmflow_geometry::Vec3;
-use cmflow_samples::frame::FrameRequest;
-use cmflow_samples::pair::BoxUse;
+use cmflow_samples::frame::{AnnotationFile, FrameRequest};
 use cmflow_samples::{PrepareConfig, build_sample, load_frame};
 use cmflow_vod::{VodLayout, read_calib, read_pose, read_radar_bin, testing};
 
@@ -16,13 +15,13 @@ fn real_frame_filters_and_pairs_with_itself() {
     let config = PrepareConfig::default();
     let req = FrameRequest {
         frame: 549,
-        odom_from_camera: read_pose(&layout.pose(549))
-            .unwrap()
-            .unwrap()
-            .odom_from_camera,
+        odom_from_camera: read_pose(&layout.pose(549)).unwrap().unwrap().odom_from_camera,
         pose_filled: false,
-        label_path: Some(layout.label(549)),
-        labels_required: true,
+        annotations: Some(AnnotationFile {
+            path: layout.label(549),
+            required: true,
+        }),
+        tracks: None,
         time: None,
         config: &config,
     };
@@ -40,39 +39,26 @@ fn real_frame_filters_and_pairs_with_itself() {
         })
         .count();
     assert_eq!(frame.points.len(), expected);
-    assert!(
-        expected > 100 && expected < 322,
-        "{expected} points after the filter"
-    );
+    assert!(expected > 100 && expected < 322, "{expected} points after the filter");
     assert_eq!(
-        frame.boxes.as_ref().unwrap().labels.len(),
-        std::fs::read_to_string(layout.label(549))
-            .unwrap()
-            .lines()
-            .count()
+        frame.annotations.as_ref().unwrap().labels.len(),
+        std::fs::read_to_string(layout.label(549)).unwrap().lines().count()
     );
 
     // These example labels come from VoD's plain release: column 2 holds 0/1, not track ids.
-    let (_, stats) = build_sample("x", &frame, &frame, 0.1, BoxUse::GroundTruth, &config);
+    let (_, stats, _) = build_sample("x", &frame, &frame, 0.1, None, &config);
     assert!(stats.duplicate_ids > 0, "{stats:?}");
 
     // With unique ids, a frame paired with itself has identity ego motion and every box matched
     // with itself: zero flow, all static; and the real boxes do contain radar points.
     let mut frame = frame;
-    for (i, label) in frame.boxes.as_mut().unwrap().labels.iter_mut().enumerate() {
+    for (i, label) in frame.annotations.as_mut().unwrap().labels.iter_mut().enumerate() {
         label.track_id = i as i64;
     }
-    let (sample, stats) = build_sample("x", &frame, &frame, 0.1, BoxUse::GroundTruth, &config);
+    let (sample, stats, _) = build_sample("x", &frame, &frame, 0.1, None, &config);
     assert_eq!(stats.duplicate_ids, 0);
     let sample = sample.unwrap();
     assert!(stats.accepted > 0, "{stats:?}");
-    assert!(
-        sample
-            .gt_flow
-            .unwrap()
-            .iter()
-            .flatten()
-            .all(|v| v.abs() < 1e-5)
-    );
+    assert!(sample.gt_flow.unwrap().iter().flatten().all(|v| v.abs() < 1e-5));
     assert!(sample.gt_static.unwrap().iter().all(|s| *s == 1));
 }

@@ -110,11 +110,7 @@ impl Agent {
                 } else {
                     p.heading
                 };
-                GroundPose {
-                    x: p.x,
-                    y: p.y,
-                    yaw,
-                }
+                GroundPose { x: p.x, y: p.y, yaw }
             }
             Motion::Follow { tau, gap, offset } => {
                 let p = route.offset(ego.s(t + tau) + gap, *offset);
@@ -162,10 +158,7 @@ impl Agent {
         match self.class {
             AgentClass::Car => vec![
                 // Body on its wheels (the gap beneath lets radar and LiDAR see under it).
-                (
-                    upright(0.0, 0.0, 0.18, 0.58 * h, l / 2.0, w / 2.0),
-                    Material::CarPaint,
-                ),
+                (upright(0.0, 0.0, 0.18, 0.58 * h, l / 2.0, w / 2.0), Material::CarPaint),
                 // Cabin, set back.
                 (
                     upright(-0.08 * l, 0.0, 0.58 * h, h, 0.3 * l, 0.45 * w),
@@ -178,14 +171,8 @@ impl Agent {
                 (wheel(-0.33 * l, -0.4 * w), Material::Asphalt),
             ],
             AgentClass::Cyclist => vec![
-                (
-                    upright(0.0, 0.0, 0.05, 0.95, l / 2.0, 0.05),
-                    Material::BikeFrame,
-                ),
-                (
-                    upright(-0.1, 0.0, 0.95, h - 0.25, 0.2, w * 0.35),
-                    Material::Clothing,
-                ),
+                (upright(0.0, 0.0, 0.05, 0.95, l / 2.0, 0.05), Material::BikeFrame),
+                (upright(-0.1, 0.0, 0.95, h - 0.25, 0.2, w * 0.35), Material::Clothing),
                 (
                     Shape::Sphere {
                         centre: Vec3::new(-0.05, 0.0, h - 0.13),
@@ -237,13 +224,7 @@ pub fn place(shape: &Shape, pose: &GroundPose) -> Shape {
             yaw: yaw + pose.yaw,
             half,
         },
-        Shape::Cylinder {
-            x,
-            y,
-            radius,
-            z0,
-            z1,
-        } => {
+        Shape::Cylinder { x, y, radius, z0, z1 } => {
             let p = tf(Vec3::new(x, y, 0.0));
             Shape::Cylinder {
                 x: p.x,
@@ -261,27 +242,15 @@ pub fn place(shape: &Shape, pose: &GroundPose) -> Shape {
 }
 
 fn car_size(rng: &mut impl Rng) -> Vec3 {
-    Vec3::new(
-        rng.uniform(3.9, 4.8),
-        rng.uniform(1.7, 1.9),
-        rng.uniform(1.4, 1.6),
-    )
+    Vec3::new(rng.uniform(3.9, 4.8), rng.uniform(1.7, 1.9), rng.uniform(1.4, 1.6))
 }
 
 fn person_size(rng: &mut impl Rng) -> Vec3 {
-    Vec3::new(
-        rng.uniform(0.45, 0.6),
-        rng.uniform(0.5, 0.65),
-        rng.uniform(1.6, 1.9),
-    )
+    Vec3::new(rng.uniform(0.45, 0.6), rng.uniform(0.5, 0.65), rng.uniform(1.6, 1.9))
 }
 
 fn cyclist_size(rng: &mut impl Rng) -> Vec3 {
-    Vec3::new(
-        rng.uniform(1.65, 1.85),
-        rng.uniform(0.55, 0.7),
-        rng.uniform(1.65, 1.85),
-    )
+    Vec3::new(rng.uniform(1.65, 1.85), rng.uniform(0.55, 0.7), rng.uniform(1.65, 1.85))
 }
 
 /// Everything a spawn needs to know about the clip.
@@ -322,11 +291,7 @@ pub fn spawn_agents(ctx: &SpawnContext, rng: &mut impl Rng) -> Vec<Agent> {
             last = s;
             let size = car_size(rng);
             let p = ctx.route.offset(s, side * (rw - 1.1));
-            let flip = if rng.chance(0.15) {
-                std::f64::consts::PI
-            } else {
-                0.0
-            };
+            let flip = if rng.chance(0.15) { std::f64::consts::PI } else { 0.0 };
             agents.push(Agent {
                 track_id: 0,
                 class: AgentClass::Car,

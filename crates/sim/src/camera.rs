@@ -34,9 +34,7 @@ pub fn render(
 ) -> CameraImage {
     let (w, h) = (rig.image_width, rig.image_height);
     let camera_from_world = world_from_camera.inverse();
-    let index = TileIndex::build(&snap.prims, w, h, TILE, &camera_from_world, |q| {
-        rig.project_camera(q)
-    });
+    let index = TileIndex::build(&snap.prims, w, h, TILE, &camera_from_world, |q| rig.project_camera(q));
     let origin = world_from_camera.translation();
     let rot = world_from_camera.rotation();
     let want_flow = next_camera_from_world.is_some();
@@ -76,11 +74,7 @@ pub fn render(
         })
         .collect();
     let mut rgb = Vec::with_capacity(w as usize * h as usize * 3);
-    let mut flow = Vec::with_capacity(if want_flow {
-        w as usize * h as usize * 2
-    } else {
-        0
-    });
+    let mut flow = Vec::with_capacity(if want_flow { w as usize * h as usize * 2 } else { 0 });
     for (r, f) in rows {
         rgb.extend_from_slice(&r);
         flow.extend_from_slice(&f);

@@ -31,9 +31,7 @@ impl std::str::FromStr for Preset {
             "tiny" => Ok(Preset::Tiny),
             "demo" => Ok(Preset::Demo),
             "vod-like" | "vod_like" | "vodlike" => Ok(Preset::VodLike),
-            other => Err(format!(
-                "unknown preset {other:?} (expected tiny, demo or vod-like)"
-            )),
+            other => Err(format!("unknown preset {other:?} (expected tiny, demo or vod-like)")),
         }
     }
 }
@@ -478,13 +476,12 @@ impl SimConfig {
             message: e.to_string(),
         })?;
         merge_tables(&mut base, overlay);
-        let merged: SimConfig =
-            toml::Value::Table(base)
-                .try_into()
-                .map_err(|e: toml::de::Error| SimError::Config {
-                    origin: origin.into(),
-                    message: e.to_string(),
-                })?;
+        let merged: SimConfig = toml::Value::Table(base)
+            .try_into()
+            .map_err(|e: toml::de::Error| SimError::Config {
+                origin: origin.into(),
+                message: e.to_string(),
+            })?;
         merged.validate()?;
         Ok(merged)
     }
@@ -525,10 +522,7 @@ impl SimConfig {
             r[0].is_finite() && r[1].is_finite() && r[0] >= lo && r[1] <= hi && r[0] <= r[1]
         };
         let c = &self.clips;
-        check(
-            !c.lengths.is_empty(),
-            "clips.lengths: at least one clip".into(),
-        );
+        check(!c.lengths.is_empty(), "clips.lengths: at least one clip".into());
         check(
             c.lengths.iter().all(|&n| (2..=100_000).contains(&n)),
             "clips.lengths: every clip needs 2–100000 frames".into(),
@@ -594,8 +588,7 @@ impl SimConfig {
         );
         check(
             range(s.curve_radius_range_m, 12.0, 1000.0),
-            "street.curve_radius_range_m: 12 ≤ min ≤ max ≤ 1000 (tighter curves fold the façades)"
-                .into(),
+            "street.curve_radius_range_m: 12 ≤ min ≤ max ≤ 1000 (tighter curves fold the façades)".into(),
         );
         check(
             range(s.curve_angle_range_deg, 0.0, 120.0),
@@ -627,24 +620,12 @@ impl SimConfig {
         for (name, v) in [
             ("street.parked_cars_per_100m", s.parked_cars_per_100m),
             ("street.trees_per_100m", s.trees_per_100m),
-            (
-                "traffic.oncoming_cars_per_100m",
-                self.traffic.oncoming_cars_per_100m,
-            ),
+            ("traffic.oncoming_cars_per_100m", self.traffic.oncoming_cars_per_100m),
             ("traffic.cyclists_per_100m", self.traffic.cyclists_per_100m),
-            (
-                "traffic.pedestrians_per_100m",
-                self.traffic.pedestrians_per_100m,
-            ),
-            (
-                "traffic.crossings_per_minute",
-                self.traffic.crossings_per_minute,
-            ),
+            ("traffic.pedestrians_per_100m", self.traffic.pedestrians_per_100m),
+            ("traffic.crossings_per_minute", self.traffic.crossings_per_minute),
         ] {
-            check(
-                v.is_finite() && (0.0..=100.0).contains(&v),
-                format!("{name} in 0–100"),
-            );
+            check(v.is_finite() && (0.0..=100.0).contains(&v), format!("{name} in 0–100"));
         }
         check(
             s.pole_spacing_m.is_finite() && s.pole_spacing_m >= 2.0,
@@ -670,8 +651,7 @@ impl SimConfig {
             "radar.azimuth_fov_deg in 5–90".into(),
         );
         check(
-            range(r.elevation_fov_deg, -45.0, 45.0)
-                && r.elevation_fov_deg[0] < r.elevation_fov_deg[1],
+            range(r.elevation_fov_deg, -45.0, 45.0) && r.elevation_fov_deg[0] < r.elevation_fov_deg[1],
             "radar.elevation_fov_deg: −45 ≤ min < max ≤ 45".into(),
         );
         check(
@@ -700,10 +680,7 @@ impl SimConfig {
         );
         for (name, v) in [
             ("radar.rcs_noise_db", r.rcs_noise_db),
-            (
-                "radar.antenna_edge_loss_db / 10",
-                r.antenna_edge_loss_db / 10.0,
-            ),
+            ("radar.antenna_edge_loss_db / 10", r.antenna_edge_loss_db / 10.0),
             ("radar.range_noise_m", r.range_noise_m),
             ("radar.azimuth_noise_deg", r.azimuth_noise_deg),
             ("radar.elevation_noise_deg", r.elevation_noise_deg),
@@ -715,10 +692,7 @@ impl SimConfig {
             ("poses.attitude_drift_deg", self.poses.attitude_drift_deg),
             ("labels.box_margin_m", self.labels.box_margin_m),
         ] {
-            check(
-                v.is_finite() && (0.0..=10.0).contains(&v),
-                format!("{name} in 0–10"),
-            );
+            check(v.is_finite() && (0.0..=10.0).contains(&v), format!("{name} in 0–10"));
         }
         check(
             (0.0..=1.0).contains(&r.ghost_rate) && (0.0..=1.0).contains(&r.clutter_rate),
@@ -742,10 +716,7 @@ impl SimConfig {
             l.max_range_m.is_finite() && (5.0..=300.0).contains(&l.max_range_m),
             "lidar.max_range_m in 5–300".into(),
         );
-        check(
-            (0.0..=1.0).contains(&l.dropout),
-            "lidar.dropout in 0–1".into(),
-        );
+        check((0.0..=1.0).contains(&l.dropout), "lidar.dropout in 0–1".into());
         let cam = &self.camera;
         check(
             cam.scale.is_finite() && (0.02..=2.0).contains(&cam.scale),
@@ -756,8 +727,7 @@ impl SimConfig {
             "camera.jpeg_quality in 1–100".into(),
         );
         check(
-            self.labels.max_distance_m.is_finite()
-                && (1.0..=300.0).contains(&self.labels.max_distance_m),
+            self.labels.max_distance_m.is_finite() && (1.0..=300.0).contains(&self.labels.max_distance_m),
             "labels.max_distance_m in 1–300".into(),
         );
         if problems.is_empty() {

@@ -12,10 +12,7 @@ pub enum SimError {
     #[error(transparent)]
     Viz(#[from] cmflow_viz::VizError),
     #[error("{path}: {message}")]
-    GtFormat {
-        path: std::path::PathBuf,
-        message: String,
-    },
+    GtFormat { path: std::path::PathBuf, message: String },
     #[error("simulation geometry: {0}")]
     Geometry(String),
 }

@@ -77,11 +77,7 @@ pub fn simulate_frame(world: &ClipWorld, k: usize, cfg: &SimConfig, rig: &Rig) -
     let heading = ego_yaw(&lidar_pose);
     let radar_in_lidar = rig.lidar_from_radar.translation();
     let sensor_velocity = world.ego.point_velocity(&world.route, t, &radar_in_lidar);
-    let track_ids: Vec<i64> = snap
-        .agents
-        .iter()
-        .map(|a| world.agents[a.agent].track_id)
-        .collect();
+    let track_ids: Vec<i64> = snap.agents.iter().map(|a| world.agents[a.agent].track_id).collect();
 
     let mut rng = stream(cfg.seed, world.index, u64::from(frame), Stream::Radar);
     let radar = radar_scan(
@@ -102,14 +98,9 @@ pub fn simulate_frame(world: &ClipWorld, k: usize, cfg: &SimConfig, rig: &Rig) -
         crate::lidar::scan(&snap, &cfg.lidar, &lidar_pose, heading, &mut rng)
     });
     let image = cfg.camera.enabled.then(|| {
-        let next_camera_from_world = (cfg.gt.optical_flow && has_next)
-            .then(|| rig.world_from_camera(&lidar_pose_next).inverse());
-        render(
-            &snap,
-            rig,
-            &world_from_camera,
-            next_camera_from_world.as_ref(),
-        )
+        let next_camera_from_world =
+            (cfg.gt.optical_flow && has_next).then(|| rig.world_from_camera(&lidar_pose_next).inverse());
+        render(&snap, rig, &world_from_camera, next_camera_from_world.as_ref())
     });
 
     // Labels now and (for the statistics) at the next frame.
@@ -129,8 +120,11 @@ pub fn simulate_frame(world: &ClipWorld, k: usize, cfg: &SimConfig, rig: &Rig) -
         snap.agents
             .iter()
             .filter_map(|a| {
-                AnnotatedBox::new(&world.agents[a.agent], a.world_from_object_next, margin)
-                    .to_label(rig, &lidar_pose_next, max_d)
+                AnnotatedBox::new(&world.agents[a.agent], a.world_from_object_next, margin).to_label(
+                    rig,
+                    &lidar_pose_next,
+                    max_d,
+                )
             })
             .collect()
     } else {
@@ -154,9 +148,7 @@ pub fn simulate_frame(world: &ClipWorld, k: usize, cfg: &SimConfig, rig: &Rig) -
         .enumerate()
         .map(|(i, a)| {
             let b = &boxes[i];
-            let centre_world = a
-                .world_from_object
-                .apply(&Vec3::new(0.0, 0.0, b.size.z / 2.0));
+            let centre_world = a.world_from_object.apply(&Vec3::new(0.0, 0.0, b.size.z / 2.0));
             let v = snap.point_velocity(crate::shapes::Owner::Agent(i as u32), &centre_world);
             let radar_box = b.in_sensor(&radar_from_world);
             ObjectGt {
@@ -195,8 +187,7 @@ pub fn simulate_frame(world: &ClipWorld, k: usize, cfg: &SimConfig, rig: &Rig) -
         let r2 = rig.world_from_radar(&world.recorded_poses[k + 1]);
         r2.inverse().compose(&r1)
     });
-    let box_labels =
-        recorded_t.map(|t_rec| box_derived_mask(&radar.points, &labels, &next_labels, rig, &t_rec));
+    let box_labels = recorded_t.map(|t_rec| box_derived_mask(&radar.points, &labels, &next_labels, rig, &t_rec));
     for (i, (p, g)) in radar.points.iter().zip(&radar.gt).enumerate() {
         let v = Vec3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
         if !in_prepare_filter(rig, &v) {
@@ -209,8 +200,7 @@ pub fn simulate_frame(world: &ClipWorld, k: usize, cfg: &SimConfig, rig: &Rig) -
             if moving == g.moving {
                 stats.box_mask_agree += 1;
             } else if g.moving {
-                let annotated =
-                    |ls: &[ObjectLabel]| ls.iter().any(|l| l.track_id == i64::from(g.object_id));
+                let annotated = |ls: &[ObjectLabel]| ls.iter().any(|l| l.track_id == i64::from(g.object_id));
                 if annotated(&labels) && annotated(&next_labels) {
                     stats.missed_annotated += 1;
                 } else {
@@ -220,11 +210,7 @@ pub fn simulate_frame(world: &ClipWorld, k: usize, cfg: &SimConfig, rig: &Rig) -
                 stats.false_moving += 1;
             }
             if let Some(f) = flow.filter(|_| !g.ghost) {
-                let truth = Vec3::new(
-                    f64::from(g.flow[0]),
-                    f64::from(g.flow[1]),
-                    f64::from(g.flow[2]),
-                );
+                let truth = Vec3::new(f64::from(g.flow[0]), f64::from(g.flow[1]), f64::from(g.flow[2]));
                 stats.box_flow_error_sum += (f - truth).norm();
                 stats.box_flow_error_count += 1;
             }
@@ -268,10 +254,7 @@ fn box_derived_mask(
         };
         let motion = t2.compose(&t1.inverse());
         let inside: Vec<usize> = (0..pts.len()).filter(|&i| b1.contains(&pts[i])).collect();
-        let flows: Vec<Vec3> = inside
-            .iter()
-            .map(|&i| motion.apply(&pts[i]) - pts[i])
-            .collect();
+        let flows: Vec<Vec3> = inside.iter().map(|&i| motion.apply(&pts[i]) - pts[i]).collect();
         if flows.iter().any(|f| f.norm() >= 3.0) {
             continue;
         }

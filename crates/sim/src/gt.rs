@@ -97,19 +97,13 @@ impl GtLayout {
         }
     }
     pub fn radar(&self, frame: FrameId) -> PathBuf {
-        self.root
-            .join("radar")
-            .join(format!("{}.bin", frame_name(frame)))
+        self.root.join("radar").join(format!("{}.bin", frame_name(frame)))
     }
     pub fn meta(&self, frame: FrameId) -> PathBuf {
-        self.root
-            .join("frames")
-            .join(format!("{}.json", frame_name(frame)))
+        self.root.join("frames").join(format!("{}.json", frame_name(frame)))
     }
     pub fn optical_flow(&self, frame: FrameId) -> PathBuf {
-        self.root
-            .join("flow")
-            .join(format!("{}.flo", frame_name(frame)))
+        self.root.join("flow").join(format!("{}.flo", frame_name(frame)))
     }
     pub fn root(&self) -> &Path {
         &self.root
@@ -134,10 +128,7 @@ fn decode_points(path: &Path, bytes: &[u8]) -> Result<Vec<PointGt>, SimError> {
     if !bytes.len().is_multiple_of(RECORD) {
         return Err(SimError::GtFormat {
             path: path.to_owned(),
-            message: format!(
-                "{} bytes is not a multiple of the {RECORD}-byte record",
-                bytes.len()
-            ),
+            message: format!("{} bytes is not a multiple of the {RECORD}-byte record", bytes.len()),
         });
     }
     let word = |c: &[u8], i: usize| [c[i], c[i + 1], c[i + 2], c[i + 3]];
@@ -189,11 +180,7 @@ pub fn read_frame_gt(out: &Path, frame: FrameId) -> Result<FrameGt, SimError> {
     if points.len() != meta.num_points {
         return Err(SimError::GtFormat {
             path: radar_path,
-            message: format!(
-                "{} points but the frame file says {}",
-                points.len(),
-                meta.num_points
-            ),
+            message: format!("{} points but the frame file says {}", points.len(), meta.num_points),
         });
     }
     Ok(FrameGt { meta, points })

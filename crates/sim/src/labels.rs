@@ -40,9 +40,7 @@ impl AnnotatedBox {
 
     /// The box in a sensor frame (`sensor_from_world`): the exact truth the labels encode.
     pub fn in_sensor(&self, sensor_from_world: &Transform3) -> OrientedBox {
-        let centre = self
-            .world_from_object
-            .apply(&Vec3::new(0.0, 0.0, self.size.z / 2.0));
+        let centre = self.world_from_object.apply(&Vec3::new(0.0, 0.0, self.size.z / 2.0));
         OrientedBox {
             centre: sensor_from_world.apply(&centre),
             rotation: sensor_from_world.rotation() * self.world_from_object.rotation(),
@@ -59,24 +57,14 @@ impl AnnotatedBox {
 
     /// The label line for this frame, or `None` when the object is beyond `max_distance`
     /// from the camera or entirely outside the image.
-    pub fn to_label(
-        &self,
-        rig: &Rig,
-        world_from_lidar: &Transform3,
-        max_distance: f64,
-    ) -> Option<ObjectLabel> {
+    pub fn to_label(&self, rig: &Rig, world_from_lidar: &Transform3, max_distance: f64) -> Option<ObjectLabel> {
         let camera_from_world = rig.world_from_camera(world_from_lidar).inverse();
         let bottom = camera_from_world.apply(&self.world_from_object.apply(&Vec3::zeros()));
         if (bottom.x * bottom.x + bottom.z * bottom.z).sqrt() > max_distance || bottom.z <= 0.0 {
             return None;
         }
         let (w, h) = (f64::from(rig.image_width), f64::from(rig.image_height));
-        let (mut u0, mut v0, mut u1, mut v1) = (
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        );
+        let (mut u0, mut v0, mut u1, mut v1) = (f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY);
         let mut visible = false;
         for i in 0..8 {
             let local = Vec3::new(
@@ -180,10 +168,7 @@ mod tests {
             let radar_from_world = rig.world_from_radar(&world_from_lidar).inverse();
             let truth = truth_box.in_sensor(&radar_from_world);
             assert!((from_label.centre - truth.centre).norm() < 1e-6, "case {i}");
-            assert!(
-                (from_label.rotation - truth.rotation).abs().max() < 1e-6,
-                "case {i}"
-            );
+            assert!((from_label.rotation - truth.rotation).abs().max() < 1e-6, "case {i}");
             assert!((from_label.extent - truth.extent).norm() < 1e-12);
             let a = from_label.pose().unwrap().to_row_major();
             let b = truth.pose().unwrap().to_row_major();
@@ -207,8 +192,7 @@ mod tests {
             },
         };
         let at = |x: f64, y: f64| {
-            AnnotatedBox::new(&agent, GroundPose { x, y, yaw: 0.0 }.transform(), 0.0)
-                .to_label(&rig, &ego, 50.0)
+            AnnotatedBox::new(&agent, GroundPose { x, y, yaw: 0.0 }.transform(), 0.0).to_label(&rig, &ego, 50.0)
         };
         assert!(at(20.0, 0.0).is_some());
         assert!(at(60.0, 0.0).is_none());

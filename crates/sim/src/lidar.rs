@@ -54,13 +54,7 @@ pub fn scan(
             let (se, ce) = el.sin_cos();
             let dir = Vec3::new(ce * ca, ce * sa, se);
             let d = rot * dir;
-            let Some(hit) = snap.cast(
-                index.candidates_at(az, el),
-                &origin,
-                &d,
-                MIN_RANGE_M,
-                cfg.max_range_m,
-            ) else {
+            let Some(hit) = snap.cast(index.candidates_at(az, el), &origin, &d, MIN_RANGE_M, cfg.max_range_m) else {
                 continue;
             };
             if rng.chance(cfg.dropout) {
@@ -69,9 +63,8 @@ pub fn scan(
             let r = hit.t + rng.gauss(cfg.range_noise_m);
             let p = dir * r;
             let cos_inc = hit.normal.dot(&d).abs();
-            let reflectance = (hit.material.lidar_reflectance() * (0.3 + 0.7 * cos_inc)
-                + rng.gauss(0.02))
-            .clamp(0.0, 1.0);
+            let reflectance =
+                (hit.material.lidar_reflectance() * (0.3 + 0.7 * cos_inc) + rng.gauss(0.02)).clamp(0.0, 1.0);
             points.push(LidarPoint {
                 x: p.x as f32,
                 y: p.y as f32,

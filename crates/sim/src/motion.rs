@@ -127,10 +127,7 @@ mod tests {
             let t = i as f64 * dt;
             let s = p.distance(t);
             assert!(s >= prev - 1e-12, "reverses at {t}");
-            assert!(
-                ((s - prev) / dt - p.speed(t - dt / 2.0)).abs() < 0.05,
-                "t = {t}"
-            );
+            assert!(((s - prev) / dt - p.speed(t - dt / 2.0)).abs() < 0.05, "t = {t}");
             assert!(p.speed(t) <= 8.0 + 1e-9);
             prev = s;
         }

@@ -7,13 +7,8 @@
 use std::path::{Path, PathBuf};
 
 use cmflow_geometry::Vec3;
-use cmflow_viz::{
-    Arrow, BevPoint, BevView, ImagePoint, bev_scatter, flow_to_rgb, overlay_points, palette,
-    write_png,
-};
-use cmflow_vod::{
-    FrameId, VodLayout, frame_name, read_calib, read_flo, read_lidar_bin, read_radar_bin,
-};
+use cmflow_viz::{Arrow, BevPoint, BevView, ImagePoint, bev_scatter, flow_to_rgb, overlay_points, palette, write_png};
+use cmflow_vod::{FrameId, VodLayout, frame_name, read_calib, read_flo, read_lidar_bin, read_radar_bin};
 
 use crate::SimError;
 use crate::gt::{GtLayout, read_frame_gt};
@@ -48,12 +43,9 @@ pub fn write_preview(out: &Path, frame: FrameId, dest: &Path) -> Result<PreviewF
     let mut bev_points = Vec::new();
     if let Ok(scan) = read_lidar_bin(&layout.lidar_scan(frame)) {
         let lidar_calib = read_calib(&layout.lidar_calib(frame))?;
-        let radar_from_lidar = radar_calib
-            .sensor_from_rect()
-            .compose(&lidar_calib.rect_from_sensor());
+        let radar_from_lidar = radar_calib.sensor_from_rect().compose(&lidar_calib.rect_from_sensor());
         for p in &scan.points {
-            let q =
-                radar_from_lidar.apply(&Vec3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z)));
+            let q = radar_from_lidar.apply(&Vec3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z)));
             // Ground returns would bury the picture; keep what stands above the road.
             if q.z > -0.3 {
                 bev_points.push(BevPoint {
@@ -79,10 +71,7 @@ pub fn write_preview(out: &Path, frame: FrameId, dest: &Path) -> Result<PreviewF
             // Flow over one frame is a few centimetres: draw it ×10 (one second of motion).
             arrows.push(Arrow {
                 from: (x, y),
-                to: (
-                    x + 10.0 * f64::from(g.flow[0]),
-                    y + 10.0 * f64::from(g.flow[1]),
-                ),
+                to: (x + 10.0 * f64::from(g.flow[0]), y + 10.0 * f64::from(g.flow[1])),
                 color: palette::EGO,
             });
         }
@@ -105,11 +94,7 @@ pub fn write_preview(out: &Path, frame: FrameId, dest: &Path) -> Result<PreviewF
             .iter()
             .enumerate()
             .filter_map(|(i, p)| {
-                let px = radar_calib.project(&Vec3::new(
-                    f64::from(p.x),
-                    f64::from(p.y),
-                    f64::from(p.z),
-                ))?;
+                let px = radar_calib.project(&Vec3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z)))?;
                 Some(ImagePoint {
                     u: px.u,
                     v: px.v,

@@ -84,17 +84,14 @@ pub fn scan(f: &RadarFrame, rng: &mut impl Rng) -> RadarScan {
     let az_step = cfg.azimuth_step_deg.to_radians();
     let el_edge = el_lo.abs().max(el_hi.abs()).max(1e-3);
     let el_step = cfg.elevation_step_deg.to_radians();
-    let n_el = (((cfg.elevation_fov_deg[1] - cfg.elevation_fov_deg[0]) / cfg.elevation_step_deg)
-        .floor() as usize)
-        .max(1);
+    let n_el =
+        (((cfg.elevation_fov_deg[1] - cfg.elevation_fov_deg[0]) / cfg.elevation_step_deg).floor() as usize).max(1);
     for ie in 0..n_el {
-        let el =
-            (cfg.elevation_fov_deg[0] + (ie as f64 + 0.5) * cfg.elevation_step_deg).to_radians();
+        let el = (cfg.elevation_fov_deg[0] + (ie as f64 + 0.5) * cfg.elevation_step_deg).to_radians();
         for ia in 0..n_az {
             let az = (-cfg.azimuth_fov_deg + (ia as f64 + 0.5) * cfg.azimuth_step_deg).to_radians();
             // Two-way antenna pattern: the gain falls towards the edges of the field of view.
-            let antenna_loss =
-                cfg.antenna_edge_loss_db * ((az / fov).powi(2) + (el / el_edge).powi(2));
+            let antenna_loss = cfg.antenna_edge_loss_db * ((az / fov).powi(2) + (el / el_edge).powi(2));
             let dir_radar = Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
             let d = (rot * dir_radar).normalize();
             let candidates = index.candidates(&d);
@@ -108,13 +105,10 @@ pub fn scan(f: &RadarFrame, rng: &mut impl Rng) -> RadarScan {
                 let incidence_db = -25.0 * response.specularity * (1.0 - cos_inc);
                 // Each object has its own strength (shape details the primitives lack).
                 let object_db = ((hit.tint % 1000) as f64 / 1000.0 - 0.5) * 4.0;
-                let rcs =
-                    response.rcs_dbsm + incidence_db + object_db + rng.gauss(cfg.rcs_noise_db);
-                let loss =
-                    cfg.range_loss_db_per_decade * (hit.t.max(1.0) / 10.0).log10() + antenna_loss;
+                let rcs = response.rcs_dbsm + incidence_db + object_db + rng.gauss(cfg.rcs_noise_db);
+                let loss = cfg.range_loss_db_per_decade * (hit.t.max(1.0) / 10.0).log10() + antenna_loss;
                 let margin_db = rcs - loss - cfg.detection_threshold_db;
-                let pd = cfg.max_detection_probability
-                    / (1.0 + (-margin_db / cfg.detection_softness_db).exp());
+                let pd = cfg.max_detection_probability / (1.0 + (-margin_db / cfg.detection_softness_db).exp());
                 // A surface seen obliquely spreads over several range cells within one
                 // probing ray's footprint, and each cell can yield its own detection: this
                 // is what makes façades along a street show up far down the road.
@@ -137,8 +131,7 @@ pub fn scan(f: &RadarFrame, rng: &mut impl Rng) -> RadarScan {
                     // Land the detection on whatever surface is really there (the shifted
                     // aim may run off the edge of a small object).
                     let t0 = t_min / aim.norm().max(1e-6);
-                    let Some(spot) = f.snap.cast(index.candidates(&aim), &origin, &aim, t0, 1.5)
-                    else {
+                    let Some(spot) = f.snap.cast(index.candidates(&aim), &origin, &aim, t0, 1.5) else {
                         continue;
                     };
                     let (point, owner) = (spot.point, spot.owner);
@@ -229,12 +222,8 @@ pub fn scan(f: &RadarFrame, rng: &mut impl Rng) -> RadarScan {
         let src = points[rng.random_range(0..real)];
         let side = if src.y >= 0.0 { 1.0 } else { -1.0 };
         let wall = side * (src.y.abs() as f64 + rng.uniform(2.0, 8.0));
-        let p = Vec3::new(
-            f64::from(src.x),
-            2.0 * wall - f64::from(src.y),
-            f64::from(src.z),
-        )
-        .map(|v| f64::from(v as f32));
+        let p =
+            Vec3::new(f64::from(src.x), 2.0 * wall - f64::from(src.y), f64::from(src.z)).map(|v| f64::from(v as f32));
         if p.norm() > cfg.max_range_m {
             continue;
         }
@@ -262,8 +251,7 @@ pub fn scan(f: &RadarFrame, rng: &mut impl Rng) -> RadarScan {
         let az = rng.uniform(-fov, fov);
         let el = rng.uniform(el_lo, el_hi * 0.5);
         let r = rng.uniform(2.0, cfg.max_range_m);
-        let p = (Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * r)
-            .map(|v| f64::from(v as f32));
+        let p = (Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * r).map(|v| f64::from(v as f32));
         let u = (f.world_from_radar.apply(&p) - origin).normalize();
         let v_r = -f.sensor_velocity.dot(&u) + rng.gauss(0.4);
         points.push(RadarPoint {

@@ -144,14 +144,8 @@ mod tests {
         let pose = Rig::world_from_lidar(0.0, 0.0, 0.0);
         let cam = rig.world_from_camera(&pose).translation();
         let radar = rig.world_from_radar(&pose).translation();
-        assert!(
-            (cam.z - 1.40).abs() < 0.02 && (cam.x - 0.96).abs() < 0.02,
-            "{cam}"
-        );
-        assert!(
-            (radar.z - 0.60).abs() < 0.02 && (radar.x - 2.5).abs() < 0.02,
-            "{radar}"
-        );
+        assert!((cam.z - 1.40).abs() < 0.02 && (cam.x - 0.96).abs() < 0.02, "{cam}");
+        assert!((radar.z - 0.60).abs() < 0.02 && (radar.x - 2.5).abs() < 0.02, "{radar}");
         // The same 3D point lands on the same relative image position at any scale.
         let q = Vec3::new(1.0, 0.5, 10.0);
         let full = rig.project_camera(&q).unwrap();
@@ -162,10 +156,7 @@ mod tests {
         assert!((s.0 / f64::from(w) - full.0 / 1936.0).abs() < 1e-9);
         assert!((s.1 / f64::from(h) - full.1 / 1216.0).abs() < 1e-9);
         // The calib's projection agrees with the rig's.
-        let p = small
-            .radar_calib
-            .project(&Vec3::new(10.0, 0.0, 0.0))
-            .unwrap();
+        let p = small.radar_calib.project(&Vec3::new(10.0, 0.0, 0.0)).unwrap();
         let c = small.camera_from_radar.apply(&Vec3::new(10.0, 0.0, 0.0));
         let r = small.project_camera(&c).unwrap();
         assert!((p.u - r.0).abs() < 1e-9 && (p.v - r.1).abs() < 1e-9);

@@ -30,8 +30,7 @@ fn mix(mut z: u64) -> u64 {
 /// The random stream for `(seed, clip, frame, purpose)`; `frame = u64::MAX` for per-clip
 /// streams.
 pub(crate) fn stream(seed: u64, clip: usize, frame: u64, purpose: Stream) -> ChaCha8Rng {
-    let key = mix(mix(mix(seed) ^ clip as u64) ^ frame)
-        ^ (purpose as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93);
+    let key = mix(mix(mix(seed) ^ clip as u64) ^ frame) ^ (purpose as u64).wrapping_mul(0xD6E8_FEB8_6659_FD93);
     ChaCha8Rng::seed_from_u64(mix(key))
 }
 
@@ -62,11 +61,7 @@ pub(crate) trait RngExt: Rng {
     }
     /// Normal with standard deviation `sigma`.
     fn gauss(&mut self, sigma: f64) -> f64 {
-        if sigma > 0.0 {
-            sigma * self.normal()
-        } else {
-            0.0
-        }
+        if sigma > 0.0 { sigma * self.normal() } else { 0.0 }
     }
     /// True with probability `p`.
     fn chance(&mut self, p: f64) -> bool {

@@ -96,10 +96,7 @@ impl Route {
             segments.push(seg);
             straight = !straight;
         }
-        Self {
-            segments,
-            length: s,
-        }
+        Self { segments, length: s }
     }
 
     /// A straight route along +x (for tests).
@@ -124,10 +121,7 @@ impl Route {
 
     /// The centreline at arc length `s`; beyond either end the route continues straight.
     pub fn centre(&self, s: f64) -> StreetPoint {
-        let i = self
-            .segments
-            .partition_point(|seg| seg.s0 <= s)
-            .saturating_sub(1);
+        let i = self.segments.partition_point(|seg| seg.s0 <= s).saturating_sub(1);
         let seg = &self.segments[i];
         let (x, y, heading) = if s < 0.0 {
             let (x, y, h) = seg.at(0.0);

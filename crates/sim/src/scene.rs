@@ -43,16 +43,8 @@ pub struct Snapshot {
 impl Snapshot {
     /// Nearest hit of the ray `o + t·d`, `t ∈ (t_min, t_max)`, among the candidate
     /// primitives and the ground.
-    pub fn cast(
-        &self,
-        candidates: &[u32],
-        o: &Vec3,
-        d: &Vec3,
-        t_min: f64,
-        t_max: f64,
-    ) -> Option<Hit> {
-        let mut best: Option<(ShapeHit, Option<&Prim>)> =
-            intersect_ground(o, d, t_min, t_max).map(|h| (h, None));
+    pub fn cast(&self, candidates: &[u32], o: &Vec3, d: &Vec3, t_min: f64, t_max: f64) -> Option<Hit> {
+        let mut best: Option<(ShapeHit, Option<&Prim>)> = intersect_ground(o, d, t_min, t_max).map(|h| (h, None));
         let mut limit = best.map_or(t_max, |(h, _)| h.t);
         for &i in candidates {
             let prim = &self.prims[i as usize];
@@ -78,8 +70,7 @@ impl Snapshot {
             Owner::Static => *p,
             Owner::Agent(k) => {
                 let a = &self.agents[k as usize];
-                a.world_from_object_next
-                    .apply(&a.world_from_object.inverse().apply(p))
+                a.world_from_object_next.apply(&a.world_from_object.inverse().apply(p))
             }
         }
     }
@@ -147,16 +138,8 @@ impl SphericalIndex {
                 (a0, a1) = (centre_az - half, centre_az + half);
                 let (near, far) = (dist - r, dist + r);
                 let (zlo, zhi) = (z0 - origin.z, z1 - origin.z);
-                e1 = if zhi >= 0.0 {
-                    zhi.atan2(near)
-                } else {
-                    zhi.atan2(far)
-                };
-                e0 = if zlo < 0.0 {
-                    zlo.atan2(near)
-                } else {
-                    zlo.atan2(far)
-                };
+                e1 = if zhi >= 0.0 { zhi.atan2(near) } else { zhi.atan2(far) };
+                e0 = if zlo < 0.0 { zlo.atan2(near) } else { zlo.atan2(far) };
             }
             if e1 < el.0 || e0 > el.1 {
                 continue;
@@ -253,12 +236,7 @@ impl TileIndex {
         for (i, prim) in prims.iter().enumerate() {
             let corners = prim.shape.hull_corners();
             let mut behind = 0;
-            let (mut u0, mut u1, mut v0, mut v1) = (
-                f64::INFINITY,
-                f64::NEG_INFINITY,
-                f64::INFINITY,
-                f64::NEG_INFINITY,
-            );
+            let (mut u0, mut u1, mut v0, mut v1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
             for c in &corners {
                 let q = camera_from_world.apply(c);
                 if q.z <= 0.05 {

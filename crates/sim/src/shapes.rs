@@ -128,19 +128,9 @@ impl Shape {
     pub fn hull_corners(&self) -> [Vec3; 8] {
         let (centre, hx, hy, hz, yaw) = match *self {
             Shape::Box { centre, yaw, half } => (centre, half.x, half.y, half.z, yaw),
-            Shape::Cylinder {
-                x,
-                y,
-                radius,
-                z0,
-                z1,
-            } => (
-                Vec3::new(x, y, (z0 + z1) / 2.0),
-                radius,
-                radius,
-                (z1 - z0) / 2.0,
-                0.0,
-            ),
+            Shape::Cylinder { x, y, radius, z0, z1 } => {
+                (Vec3::new(x, y, (z0 + z1) / 2.0), radius, radius, (z1 - z0) / 2.0, 0.0)
+            }
             Shape::Sphere { centre, radius } => (centre, radius, radius, radius, 0.0),
         };
         let (s, c) = yaw.sin_cos();
@@ -164,20 +154,8 @@ impl Shape {
                 centre.z - half.z,
                 centre.z + half.z,
             ),
-            Shape::Cylinder {
-                x,
-                y,
-                radius,
-                z0,
-                z1,
-            } => (x, y, radius, z0, z1),
-            Shape::Sphere { centre, radius } => (
-                centre.x,
-                centre.y,
-                radius,
-                centre.z - radius,
-                centre.z + radius,
-            ),
+            Shape::Cylinder { x, y, radius, z0, z1 } => (x, y, radius, z0, z1),
+            Shape::Sphere { centre, radius } => (centre.x, centre.y, radius, centre.z - radius, centre.z + radius),
         }
     }
 
@@ -231,13 +209,7 @@ impl Shape {
                     local: lo + ld * t0,
                 })
             }
-            Shape::Cylinder {
-                x,
-                y,
-                radius,
-                z0,
-                z1,
-            } => {
+            Shape::Cylinder { x, y, radius, z0, z1 } => {
                 let (ox, oy) = (o.x - x, o.y - y);
                 let a = d.x * d.x + d.y * d.y;
                 let mut best: Option<ShapeHit> = None;
@@ -326,23 +298,13 @@ mod tests {
         };
         // Rotated by 90°: its 1 m half-width now runs along world x.
         let h = b
-            .intersect(
-                &Vec3::new(0.0, 0.0, 1.0),
-                &Vec3::new(1.0, 0.0, 0.0),
-                0.0,
-                100.0,
-            )
+            .intersect(&Vec3::new(0.0, 0.0, 1.0), &Vec3::new(1.0, 0.0, 0.0), 0.0, 100.0)
             .unwrap();
         assert!((h.t - 9.0).abs() < 1e-12);
         assert!((h.normal - Vec3::new(-1.0, 0.0, 0.0)).norm() < 1e-12);
         assert!(
-            b.intersect(
-                &Vec3::new(0.0, 5.0, 1.0),
-                &Vec3::new(1.0, 0.0, 0.0),
-                0.0,
-                100.0
-            )
-            .is_none()
+            b.intersect(&Vec3::new(0.0, 5.0, 1.0), &Vec3::new(1.0, 0.0, 0.0), 0.0, 100.0)
+                .is_none()
         );
         for c in b.hull_corners() {
             assert!(((c - Vec3::new(10.0, 0.0, 1.0)).xy().norm() - 5f64.sqrt()).abs() < 1e-12);
@@ -359,22 +321,12 @@ mod tests {
             z1: 3.0,
         };
         let h = c
-            .intersect(
-                &Vec3::new(0.0, 0.0, 1.0),
-                &Vec3::new(1.0, 0.0, 0.0),
-                0.0,
-                100.0,
-            )
+            .intersect(&Vec3::new(0.0, 0.0, 1.0), &Vec3::new(1.0, 0.0, 0.0), 0.0, 100.0)
             .unwrap();
         assert!((h.t - 4.5).abs() < 1e-12);
         assert!(
-            c.intersect(
-                &Vec3::new(0.0, 0.0, 3.5),
-                &Vec3::new(1.0, 0.0, 0.0),
-                0.0,
-                100.0
-            )
-            .is_none()
+            c.intersect(&Vec3::new(0.0, 0.0, 3.5), &Vec3::new(1.0, 0.0, 0.0), 0.0, 100.0)
+                .is_none()
         );
         let s = Shape::Sphere {
             centre: Vec3::new(0.0, 0.0, 10.0),
@@ -384,13 +336,7 @@ mod tests {
             .intersect(&Vec3::zeros(), &Vec3::new(0.0, 0.0, 2.0), 0.0, 100.0)
             .unwrap();
         assert!((h.t - 4.0).abs() < 1e-12);
-        let g = intersect_ground(
-            &Vec3::new(0.0, 0.0, 2.0),
-            &Vec3::new(1.0, 0.0, -1.0),
-            0.0,
-            1e9,
-        )
-        .unwrap();
+        let g = intersect_ground(&Vec3::new(0.0, 0.0, 2.0), &Vec3::new(1.0, 0.0, -1.0), 0.0, 1e9).unwrap();
         assert!((g.t - 2.0).abs() < 1e-12);
     }
 }

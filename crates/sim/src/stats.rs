@@ -7,8 +7,7 @@ use serde::{Deserialize, Serialize};
 use crate::frame::FrameStats;
 
 /// Upper edges of the range histogram bins, metres (the last bin is open).
-pub const RANGE_BIN_EDGES_M: [f64; 10] =
-    [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0, 100.0];
+pub const RANGE_BIN_EDGES_M: [f64; 10] = [10.0, 20.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0, 100.0];
 
 /// What a simulation produced.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -52,20 +51,12 @@ fn quantile(sorted: &[usize], q: f64) -> usize {
 }
 
 impl SimSummary {
-    pub fn from_frames(
-        clips: usize,
-        image_size: (u32, u32),
-        frames: &[FrameStats],
-        seconds: f64,
-    ) -> Self {
+    pub fn from_frames(clips: usize, image_size: (u32, u32), frames: &[FrameStats], seconds: f64) -> Self {
         let mut raw: Vec<usize> = frames.iter().map(|f| f.raw_points).collect();
         raw.sort_unstable();
         let mut kept: Vec<usize> = frames.iter().map(|f| f.kept.len()).collect();
         kept.sort_unstable();
-        let mut ranges: Vec<f32> = frames
-            .iter()
-            .flat_map(|f| f.kept.iter().map(|k| k.0))
-            .collect();
+        let mut ranges: Vec<f32> = frames.iter().flat_map(|f| f.kept.iter().map(|k| k.0)).collect();
         ranges.sort_by(f32::total_cmp);
         let n = ranges.len().max(1) as f64;
         let mut histogram = vec![0; RANGE_BIN_EDGES_M.len() + 1];
@@ -77,12 +68,7 @@ impl SimSummary {
             histogram[bin] += 1;
         }
         let count = |pred: &dyn Fn(&(f32, bool, bool)) -> bool| {
-            frames
-                .iter()
-                .flat_map(|f| f.kept.iter())
-                .filter(|k| pred(k))
-                .count() as f64
-                / n
+            frames.iter().flat_map(|f| f.kept.iter()).filter(|k| pred(k)).count() as f64 / n
         };
         let agree: usize = frames.iter().map(|f| f.box_mask_agree).sum();
         let total: usize = frames.iter().map(|f| f.box_mask_total).sum();
@@ -92,11 +78,7 @@ impl SimSummary {
             clips,
             frames: frames.len(),
             image_size,
-            raw_points_per_frame: [
-                quantile(&raw, 0.0),
-                quantile(&raw, 0.5),
-                quantile(&raw, 1.0),
-            ],
+            raw_points_per_frame: [quantile(&raw, 0.0), quantile(&raw, 0.5), quantile(&raw, 1.0)],
             points_per_frame: [
                 quantile(&kept, 0.0),
                 quantile(&kept, 0.1),
@@ -112,21 +94,14 @@ impl SimSummary {
             max_range_m: ranges.last().map_or(0.0, |&r| f64::from(r)),
             fraction_moving: count(&|k| k.1),
             fraction_ghost: count(&|k| k.2),
-            box_mask_agreement: if total > 0 {
-                agree as f64 / total as f64
-            } else {
-                1.0
-            },
+            box_mask_agreement: if total > 0 { agree as f64 / total as f64 } else { 1.0 },
             box_flow_mean_error_m: if err_n > 0 { err / err_n as f64 } else { 0.0 },
             mask_missed_annotated: frames.iter().map(|f| f.missed_annotated).sum::<usize>() as f64
                 / total.max(1) as f64,
-            mask_missed_unannotated: frames.iter().map(|f| f.missed_unannotated).sum::<usize>()
-                as f64
+            mask_missed_unannotated: frames.iter().map(|f| f.missed_unannotated).sum::<usize>() as f64
                 / total.max(1) as f64,
-            mask_false_moving: frames.iter().map(|f| f.false_moving).sum::<usize>() as f64
-                / total.max(1) as f64,
-            mean_ego_speed_mps: frames.iter().map(|f| f.ego_speed).sum::<f64>()
-                / frames.len().max(1) as f64,
+            mask_false_moving: frames.iter().map(|f| f.false_moving).sum::<usize>() as f64 / total.max(1) as f64,
+            mean_ego_speed_mps: frames.iter().map(|f| f.ego_speed).sum::<f64>() / frames.len().max(1) as f64,
             seconds,
         }
     }

@@ -43,18 +43,9 @@ struct Builder<'a> {
 impl Builder<'_> {
     /// An upright box centred at arc length `s` (length `l` along the street), lateral
     /// centre `d`, depth `depth` across, height from `z0` to `z1`.
-    fn street_box(
-        &mut self,
-        (s, l): (f64, f64),
-        (d, depth): (f64, f64),
-        (z0, z1): (f64, f64),
-        m: Material,
-    ) {
+    fn street_box(&mut self, (s, l): (f64, f64), (d, depth): (f64, f64), (z0, z1): (f64, f64), m: Material) {
         let p = self.route.offset(s, d);
-        self.tint = self
-            .tint
-            .wrapping_mul(747_796_405)
-            .wrapping_add(2_891_336_453);
+        self.tint = self.tint.wrapping_mul(747_796_405).wrapping_add(2_891_336_453);
         self.prims.push(Prim {
             shape: Shape::Box {
                 centre: Vec3::new(p.x, p.y, (z0 + z1) / 2.0),
@@ -68,10 +59,7 @@ impl Builder<'_> {
     }
 
     fn push(&mut self, shape: Shape, m: Material) {
-        self.tint = self
-            .tint
-            .wrapping_mul(747_796_405)
-            .wrapping_add(2_891_336_453);
+        self.tint = self.tint.wrapping_mul(747_796_405).wrapping_add(2_891_336_453);
         self.prims.push(Prim {
             shape,
             material: m,
@@ -82,13 +70,7 @@ impl Builder<'_> {
 }
 
 /// Builds the street over arc lengths `[s_min, s_max]`.
-pub fn build_street(
-    cfg: &StreetConfig,
-    route: &Route,
-    s_min: f64,
-    s_max: f64,
-    rng: &mut impl Rng,
-) -> Street {
+pub fn build_street(cfg: &StreetConfig, route: &Route, s_min: f64, s_max: f64, rng: &mut impl Rng) -> Street {
     let mut intersections = Vec::new();
     let mut s = s_min + rng.uniform(20.0, cfg.intersection_spacing_range_m[1]);
     while s < s_max {
@@ -137,9 +119,7 @@ pub fn build_street(
             let curved = route.max_curvature(s, s + 20.0) > 0.0;
             if rng.chance(cfg.facade_gap_probability) {
                 let gap = rng.uniform(4.0, 14.0);
-                if rng.chance(cfg.fence_probability)
-                    && !near(&intersections, s + gap / 2.0, gap / 2.0)
-                {
+                if rng.chance(cfg.fence_probability) && !near(&intersections, s + gap / 2.0, gap / 2.0) {
                     b.street_box(
                         (s + gap / 2.0, gap),
                         (side * (facade + 0.4), 0.06),
@@ -179,14 +159,11 @@ pub fn build_street(
                 let l = rng.uniform(10.0, 30.0);
                 let depth = rng.uniform(10.0, 20.0);
                 let inner = facade + rng.uniform(20.0, 30.0);
-                let clear = !intersections.iter().any(|&c| {
-                    c + INTERSECTION_HALF_WIDTH_M > s && c - INTERSECTION_HALF_WIDTH_M < s + l
-                });
+                let clear = !intersections
+                    .iter()
+                    .any(|&c| c + INTERSECTION_HALF_WIDTH_M > s && c - INTERSECTION_HALF_WIDTH_M < s + l);
                 if clear && route.max_curvature(s - 20.0, s + l + 20.0) == 0.0 && rng.chance(0.8) {
-                    let height = rng.uniform(
-                        cfg.building_height_range_m[0],
-                        cfg.building_height_range_m[1] * 1.3,
-                    );
+                    let height = rng.uniform(cfg.building_height_range_m[0], cfg.building_height_range_m[1] * 1.3);
                     b.street_box(
                         (s + l / 2.0, l),
                         (side * (inner + depth / 2.0), depth),
@@ -263,12 +240,7 @@ pub struct StaticGrid {
 
 impl StaticGrid {
     pub fn new(prims: &[Prim], cell: f64) -> Self {
-        let mut bounds = [
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        ];
+        let mut bounds = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
         for p in prims {
             let (x, y, r, _, _) = p.shape.footprint();
             bounds[0] = bounds[0].min(x - r);
@@ -333,13 +305,7 @@ mod tests {
     fn street_keeps_the_carriageway_and_intersections_clear() {
         let cfg = StreetConfig::default();
         let route = Route::straight(600.0);
-        let street = build_street(
-            &cfg,
-            &route,
-            0.0,
-            600.0,
-            &mut clip_stream(2, 0, Stream::Street),
-        );
+        let street = build_street(&cfg, &route, 0.0, 600.0, &mut clip_stream(2, 0, Stream::Street));
         assert!(!street.intersections.is_empty());
         assert!(street.prims.len() > 100);
         for p in &street.prims {

@@ -64,12 +64,7 @@ fn facade(u: f64, v: f64, wall: [f64; 3], seed: u32) -> [f64; 3] {
     let window = v > 0.8 && fu > 0.22 && fu < 0.78 && fv > 0.28 && fv < 0.85 && !ground_floor
         || ground_floor && v > 0.4 && v < 2.4 && fu > 0.12 && fu < 0.88;
     if window {
-        let lit = hash(
-            (u / bay).floor() as i64,
-            (v / floor).floor() as i64,
-            7,
-            seed,
-        );
+        let lit = hash((u / bay).floor() as i64, (v / floor).floor() as i64, 7, seed);
         let g = 0.12 + 0.25 * lit + 0.05 * noise2(u * 3.0, v * 3.0, seed);
         return [g * 0.8, g * 0.9, g * 1.1];
     }
@@ -83,8 +78,7 @@ pub fn albedo(hit: &Hit) -> [f64; 3] {
     let seed = hit.tint;
     match hit.material {
         Material::Asphalt => {
-            let n =
-                0.6 * noise2(p.x * 2.0, p.y * 2.0, 11) + 0.4 * noise2(p.x * 0.25, p.y * 0.25, 12);
+            let n = 0.6 * noise2(p.x * 2.0, p.y * 2.0, 11) + 0.4 * noise2(p.x * 0.25, p.y * 0.25, 12);
             let g = 0.18 + 0.16 * n;
             [g, g, g * 1.03]
         }
@@ -101,16 +95,10 @@ pub fn albedo(hit: &Hit) -> [f64; 3] {
         }
         Material::Brick => {
             let (u, v) = (p.x + p.y, p.z);
-            let wall = tint_color(
-                seed,
-                &[[0.55, 0.25, 0.18], [0.48, 0.2, 0.15], [0.6, 0.33, 0.22]],
-            );
+            let wall = tint_color(seed, &[[0.55, 0.25, 0.18], [0.48, 0.2, 0.15], [0.6, 0.33, 0.22]]);
             let row = (v / 0.075).floor();
             let offset = if row as i64 % 2 == 0 { 0.0 } else { 0.11 };
-            let (fu, fv) = (
-                ((u + offset) / 0.22).rem_euclid(1.0),
-                (v / 0.075).rem_euclid(1.0),
-            );
+            let (fu, fv) = (((u + offset) / 0.22).rem_euclid(1.0), (v / 0.075).rem_euclid(1.0));
             let base = if fu < 0.06 || fv < 0.12 {
                 [0.6, 0.58, 0.55]
             } else {

@@ -44,13 +44,7 @@ pub struct ClipWorld {
 }
 
 impl ClipWorld {
-    pub fn build(
-        cfg: &SimConfig,
-        index: usize,
-        first_frame: FrameId,
-        time_offset: f64,
-        first_track_id: i64,
-    ) -> Self {
+    pub fn build(cfg: &SimConfig, index: usize, first_frame: FrameId, time_offset: f64, first_track_id: i64) -> Self {
         let n_frames = cfg.clips.lengths[index];
         let split = cfg.clips.splits[index];
         let period = cfg.clips.frame_period_s;
@@ -99,10 +93,7 @@ impl ClipWorld {
             &mut clip_stream(cfg.seed, index, Stream::Traffic),
         );
         let parts = agents.iter().map(Agent::parts).collect();
-        let true_poses: Vec<Transform3> = times
-            .iter()
-            .map(|&t| ego.world_from_lidar(&route, t))
-            .collect();
+        let true_poses: Vec<Transform3> = times.iter().map(|&t| ego.world_from_lidar(&route, t)).collect();
         let recorded = recorded_poses(
             &cfg.poses,
             &true_poses[..n_frames],

@@ -3,8 +3,8 @@
 use std::path::Path;
 
 use cmflow_vod::{
-    FlowField, LabelColumns, VodLayout, write_calib, write_flo, write_jpeg, write_labels,
-    write_lidar_bin, write_pose, write_radar_bin,
+    FlowField, LabelColumns, VodLayout, write_calib, write_flo, write_jpeg, write_labels, write_lidar_bin, write_pose,
+    write_radar_bin,
 };
 
 use crate::SimError;
@@ -13,12 +13,7 @@ use crate::frame::FrameData;
 use crate::gt::{GtLayout, write_frame_gt};
 use crate::rig::Rig;
 
-pub fn write_frame(
-    out: &Path,
-    data: &FrameData,
-    rig: &Rig,
-    cfg: &SimConfig,
-) -> Result<(), SimError> {
+pub fn write_frame(out: &Path, data: &FrameData, rig: &Rig, cfg: &SimConfig) -> Result<(), SimError> {
     let layout = VodLayout::new(out);
     let f = data.frame;
     write_radar_bin(&layout.radar_scan(f), &data.radar)?;

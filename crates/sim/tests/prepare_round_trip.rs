@@ -21,6 +21,7 @@ fn prepared_ground_truth_matches_the_simulator() {
         splits: vec![Split::Val, Split::Test],
         clips: ClipSet::read(&out.join("splits.toml")).unwrap(),
         tracks: None,
+        flow: None,
         config: PrepareConfig::default(),
     };
     prepare(&options, &|_| {}).unwrap();
@@ -34,9 +35,7 @@ fn prepared_ground_truth_matches_the_simulator() {
         assert_eq!(manifest.samples.len(), 15);
         for entry in &manifest.samples {
             let sample = store.load(split, entry).unwrap();
-            let raw = read_radar_bin(&layout.radar_scan(entry.frame1))
-                .unwrap()
-                .points;
+            let raw = read_radar_bin(&layout.radar_scan(entry.frame1)).unwrap().points;
             let truth = read_frame_gt(&out, entry.frame1).unwrap();
             // The boxes `prepare` uses: frame-1 labels whose track id also has a frame-2 label.
             let radar = read_calib(&layout.radar_calib(entry.frame1)).unwrap();
@@ -78,10 +77,8 @@ fn prepared_ground_truth_matches_the_simulator() {
                 moving += usize::from(t.moving);
                 let q = Vec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
                 if boxes.iter().any(|b| b.contains(&q)) {
-                    let err = ((f[0] - t.flow[0]).powi(2)
-                        + (f[1] - t.flow[1]).powi(2)
-                        + (f[2] - t.flow[2]).powi(2))
-                    .sqrt();
+                    let err =
+                        ((f[0] - t.flow[0]).powi(2) + (f[1] - t.flow[1]).powi(2) + (f[2] - t.flow[2]).powi(2)).sqrt();
                     in_box += 1;
                     sq_err_sum += f64::from(err);
                     max_err = max_err.max(f64::from(err));

@@ -6,9 +6,7 @@ use std::path::{Path, PathBuf};
 
 use cmflow_geometry::{BoxCentre, OrientedBox, Vec3, rot_z};
 use cmflow_sim::{Preset, SimConfig, read_ego_gt, read_frame_gt, read_true_pose, simulate};
-use cmflow_vod::{
-    ClipSet, Split, VodLayout, read_calib, read_flo, read_labels, read_lidar_bin, read_radar_bin,
-};
+use cmflow_vod::{ClipSet, Split, VodLayout, read_calib, read_flo, read_labels, read_lidar_bin, read_radar_bin};
 
 fn files(root: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
     let mut out = BTreeMap::new();
@@ -64,11 +62,7 @@ fn same_seed_gives_byte_identical_trees_and_the_vod_layout() {
         frames.extend(of[0].1.frames());
     }
     frames.sort_unstable();
-    assert_eq!(
-        frames,
-        (0..24).collect::<Vec<_>>(),
-        "gap-free global numbering"
-    );
+    assert_eq!(frames, (0..24).collect::<Vec<_>>(), "gap-free global numbering");
     let times = cmflow_vod::read_timestamps(&layout.timestamps()).unwrap();
     assert_eq!(times.len(), 24);
     for &f in &frames {
@@ -102,23 +96,12 @@ fn labels_reproduce_the_true_boxes_and_ego_motion_matches_the_poses() {
     for f in 0..24 {
         let calib = read_calib(&layout.radar_calib(f)).unwrap();
         let lidar = read_calib(&layout.lidar_calib(f)).unwrap();
-        let radar_from_lidar = calib
-            .sensor_from_rect()
-            .compose(&lidar.rect_from_sensor())
-            .rotation();
+        let radar_from_lidar = calib.sensor_from_rect().compose(&lidar.rect_from_sensor()).rotation();
         let gt = read_frame_gt(dir.path(), f).unwrap();
         let labels = read_labels(&layout.label(f)).unwrap();
-        assert_eq!(
-            labels.len(),
-            gt.meta.objects.iter().filter(|o| o.labelled).count()
-        );
+        assert_eq!(labels.len(), gt.meta.objects.iter().filter(|o| o.labelled).count());
         for label in &labels {
-            let truth = gt
-                .meta
-                .objects
-                .iter()
-                .find(|o| o.track_id == label.track_id)
-                .unwrap();
+            let truth = gt.meta.objects.iter().find(|o| o.track_id == label.track_id).unwrap();
             let b = OrientedBox::from_camera_label(
                 &label.camera_box(),
                 &calib.sensor_from_rect(),
@@ -155,10 +138,7 @@ fn labels_reproduce_the_true_boxes_and_ego_motion_matches_the_poses() {
                 .compose(&rec1.compose(&calib.camera_from_sensor));
             let far = Vec3::new(80.0, 10.0, 0.0);
             assert!((rec.apply(&far) - t.apply(&far)).norm() < 0.03);
-            assert!(
-                (rec1.translation() - read_true_pose(dir.path(), f).unwrap().translation()).norm()
-                    < 0.2
-            );
+            assert!((rec1.translation() - read_true_pose(dir.path(), f).unwrap().translation()).norm() < 0.2);
         }
     }
     assert!(checked > 10, "only {checked} labels checked");
@@ -175,27 +155,16 @@ fn radar_statistics_land_in_the_vod_bands() {
     let s = simulate(&config, dir.path(), &|_, _| {}).unwrap();
     println!("{s}");
     let median = s.points_per_frame[2] as f64;
-    assert!(
-        (222.0 * 0.75..=222.0 * 1.25).contains(&median),
-        "median {median}"
-    );
+    assert!((222.0 * 0.75..=222.0 * 1.25).contains(&median), "median {median}");
     assert!(
         (0.05..=0.15).contains(&s.fraction_moving),
         "moving {}",
         s.fraction_moving
     );
-    assert!(
-        (15.0..=35.0).contains(&s.median_range_m),
-        "range {}",
-        s.median_range_m
-    );
+    assert!((15.0..=35.0).contains(&s.median_range_m), "range {}", s.median_range_m);
     assert!(s.fraction_beyond_50m > 0.08 && s.max_range_m > 90.0);
     assert!(s.fraction_ghost > 0.0 && s.fraction_ghost < 0.1);
-    assert!(
-        s.box_mask_agreement >= 0.99,
-        "agreement {}",
-        s.box_mask_agreement
-    );
+    assert!(s.box_mask_agreement >= 0.99, "agreement {}", s.box_mask_agreement);
     assert!(s.box_flow_mean_error_m < 0.01);
     // v_r: static points ahead of a forward-moving car approach the sensor.
     let layout = VodLayout::new(dir.path());
@@ -211,11 +180,7 @@ fn radar_statistics_land_in_the_vod_bands() {
             if !g.moving && !g.ghost && p.x > 10.0 && p.y.abs() < p.x * 0.3 {
                 static_ahead += 1;
                 approaching += usize::from(p.v_r < 0.0);
-                assert!(
-                    p.v_r_compensated.abs() < 0.5,
-                    "compensated {}",
-                    p.v_r_compensated
-                );
+                assert!(p.v_r_compensated.abs() < 0.5, "compensated {}", p.v_r_compensated);
             }
         }
     }
@@ -253,17 +218,12 @@ fn optical_flow_gt_matches_the_reprojected_motion_of_static_lidar_points() {
             .collect();
         for p in read_lidar_bin(&layout.lidar_scan(f)).unwrap().points {
             let p = Vec3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z));
-            if boxes
-                .iter()
-                .any(|b| b.contains(&radar_from_lidar.apply(&p)))
-            {
+            if boxes.iter().any(|b| b.contains(&radar_from_lidar.apply(&p))) {
                 continue; // points on objects move with them
             }
             let q1 = lidar.rect_from_sensor().apply(&p);
-            let (Some(px1), Some(px2)) = (
-                lidar.project_rect(&q1),
-                lidar.project_rect(&cam2_from_cam1.apply(&q1)),
-            ) else {
+            let (Some(px1), Some(px2)) = (lidar.project_rect(&q1), lidar.project_rect(&cam2_from_cam1.apply(&q1)))
+            else {
                 continue;
             };
             let (x, y) = (px1.u.round(), px1.v.round());
@@ -282,8 +242,5 @@ fn optical_flow_gt_matches_the_reprojected_motion_of_static_lidar_points() {
     assert!(errors.len() > 500, "{} points", errors.len());
     let median = errors[errors.len() / 2];
     let p80 = errors[errors.len() * 8 / 10];
-    assert!(
-        median < 0.1 && p80 < 0.5,
-        "median {median} px, p80 {p80} px"
-    );
+    assert!(median < 0.1 && p80 < 0.5, "median {median} px, p80 {p80} px");
 }

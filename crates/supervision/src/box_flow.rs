@@ -89,14 +89,7 @@ pub fn box_flow(
         duplicate_ids: frame1
             .labels
             .iter()
-            .filter(|a| {
-                frame1
-                    .labels
-                    .iter()
-                    .filter(|b| b.track_id == a.track_id)
-                    .count()
-                    > 1
-            })
+            .filter(|a| frame1.labels.iter().filter(|b| b.track_id == a.track_id).count() > 1)
             .count(),
         ..Default::default()
     };
@@ -113,15 +106,9 @@ pub fn box_flow(
         };
         let motion = pose2 * pose1.inverse();
         let inside: Vec<usize> = (0..n).filter(|&i| box1.contains(&points[i])).collect();
-        let flows: Vec<Vec3> = inside
-            .iter()
-            .map(|&i| motion.apply(&points[i]) - points[i])
-            .collect();
+        let flows: Vec<Vec3> = inside.iter().map(|&i| motion.apply(&points[i]) - points[i]).collect();
         // NaN flows fail the gate too.
-        if flows
-            .iter()
-            .any(|f| f.norm().is_nan() || f.norm() >= max_flow)
-        {
+        if flows.iter().any(|f| f.norm().is_nan() || f.norm() >= max_flow) {
             stats.gated += 1;
             continue;
         }
@@ -179,20 +166,10 @@ mod tests {
             Vec3::new(30.0, 0.0, 1.0),
             Vec3::new(50.0, 0.0, 1.0),
         ];
-        let l1 = [
-            label(1, 10.0, 0.0),
-            label(2, 20.0, 0.0),
-            label(3, 30.0, 0.0),
-        ];
+        let l1 = [label(1, 10.0, 0.0), label(2, 20.0, 0.0), label(3, 30.0, 0.0)];
         // Track 1 moves 0.5 m, track 2 jumps 4 m (gated), track 3 vanishes.
         let l2 = [label(2, 24.0, 0.0), label(1, 10.5, 0.0)];
-        let (flow, stats) = box_flow(
-            &points,
-            &frame(&l1),
-            &frame(&l2),
-            BoxCentre::BottomCentre,
-            3.0,
-        );
+        let (flow, stats) = box_flow(&points, &frame(&l1), &frame(&l2), BoxCentre::BottomCentre, 3.0);
         assert_eq!(
             stats,
             BoxFlowStats {
@@ -212,19 +189,9 @@ mod tests {
     #[test]
     fn overlapping_boxes_last_wins_and_duplicates_are_counted() {
         let points = [Vec3::new(10.0, 0.0, 1.0)];
-        let l1 = [
-            label(1, 10.0, 0.0),
-            label(2, 10.2, 0.0),
-            label(2, 40.0, 0.0),
-        ];
+        let l1 = [label(1, 10.0, 0.0), label(2, 10.2, 0.0), label(2, 40.0, 0.0)];
         let l2 = [label(1, 10.5, 0.0), label(2, 10.0, 0.0)];
-        let (flow, stats) = box_flow(
-            &points,
-            &frame(&l1),
-            &frame(&l2),
-            BoxCentre::BottomCentre,
-            3.0,
-        );
+        let (flow, stats) = box_flow(&points, &frame(&l1), &frame(&l2), BoxCentre::BottomCentre, 3.0);
         assert_eq!(flow.track_id[0], 2);
         assert!((flow.flow[0] - Vec3::new(-0.2, 0.0, 0.0)).norm() < 1e-12);
         assert_eq!(stats.duplicate_ids, 2);

@@ -30,9 +30,7 @@ impl std::str::FromStr for Compat {
         match s {
             "fixed" => Ok(Compat::Fixed),
             "official" => Ok(Compat::Official),
-            other => Err(format!(
-                "unknown compat {other:?} (expected fixed or official)"
-            )),
+            other => Err(format!("unknown compat {other:?} (expected fixed or official)")),
         }
     }
 }

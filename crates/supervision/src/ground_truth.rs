@@ -22,10 +22,7 @@ impl GroundTruth {
 
 /// The flow a static point has under the ego motion: `T·p − p`.
 pub fn rigid_flow(points: &[Vec3], radar2_from_radar1: &Transform3) -> Vec<Vec3> {
-    points
-        .iter()
-        .map(|p| radar2_from_radar1.apply(p) - p)
-        .collect()
+    points.iter().map(|p| radar2_from_radar1.apply(p) - p).collect()
 }
 
 /// A foreground point is moving when its box flow differs from the rigid flow by more than

@@ -3,17 +3,21 @@
 //! - the box flow of SPEC §1.4 (points inside a tracked box follow the box's rigid motion),
 //!   for the ground-truth flow and motion mask of §1.5 and for the train split's LiDAR
 //!   foreground pseudo labels (S^fg, F^fg);
-//! - the pseudo motion labels of §3.6: radial-velocity S^v (odometer), LiDAR S^l, fused S.
+//! - the pseudo motion labels of §3.6: radial-velocity S^v (odometer), LiDAR S^l, fused S;
+//! - the LiDAR cue ([`lidar`]): object tracks per clip from precomputed tracks, external
+//!   detections, or cmflow's detector + tracker, and their agreement with annotations;
+//! - the camera cue ([`camera`]): optical flow at each radar point's pixel (§1.7, §3.5).
 
 mod box_flow;
+pub mod camera;
 mod compat;
 mod ground_truth;
+pub mod lidar;
 mod motion_labels;
 
 pub use box_flow::{BoxFlow, BoxFlowStats, FrameBoxes, box_flow};
 pub use compat::Compat;
 pub use ground_truth::{GroundTruth, ground_truth, rigid_flow};
 pub use motion_labels::{
-    MotionLabelParams, MotionLabels, ego_radial_velocity, lidar_moving, motion_labels,
-    radial_velocity_static,
+    MotionLabelParams, MotionLabels, ego_radial_velocity, lidar_moving, motion_labels, radial_velocity_static,
 };

@@ -99,21 +99,9 @@ pub fn motion_labels(
     box_flow: &[Vec3],
     params: &MotionLabelParams,
 ) -> MotionLabels {
-    let radial_static = radial_velocity_static(
-        points,
-        v_r,
-        radar2_from_radar1,
-        dt,
-        params.radial_velocity_threshold,
-    );
+    let radial_static = radial_velocity_static(points, v_r, radar2_from_radar1, dt, params.radial_velocity_threshold);
     let lidar_moving = if foreground.len() == points.len() && box_flow.len() == points.len() {
-        lidar_moving(
-            points,
-            radar2_from_radar1,
-            foreground,
-            box_flow,
-            params.lidar_threshold,
-        )
+        lidar_moving(points, radar2_from_radar1, foreground, box_flow, params.lidar_threshold)
     } else {
         vec![false; points.len()]
     };
@@ -202,15 +190,7 @@ mod tests {
         assert_eq!(labels.radial_static, [true, true, false, false]);
         assert_eq!(labels.lidar_moving, [false, true, false, true]);
         assert_eq!(labels.fused_static, [true, false, false, false]);
-        let no_lidar = motion_labels(
-            &points,
-            &v_r,
-            &ego(),
-            0.1,
-            &[],
-            &[],
-            &MotionLabelParams::default(),
-        );
+        let no_lidar = motion_labels(&points, &v_r, &ego(), 0.1, &[], &[], &MotionLabelParams::default());
         assert_eq!(no_lidar.fused_static, no_lidar.radial_static);
     }
 }

@@ -6,9 +6,7 @@
 use std::hint::black_box;
 
 use cmflow_geometry::{Calibration, Mat3, Transform3};
-use cmflow_tracker::synthetic::{
-    ScanSettings, SceneBox, SplitMix, detection_sequence, lidar_scene,
-};
+use cmflow_tracker::synthetic::{ScanSettings, SceneBox, SplitMix, detection_sequence, lidar_scene};
 use cmflow_tracker::{DetectorConfig, TrackerConfig, detect, detect_lidar, track_sequence};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use nalgebra::Matrix3x4;
@@ -46,8 +44,8 @@ fn vod_lidar_calib() -> Calibration {
         ),
         r0_rect: Mat3::identity(),
         camera_from_sensor: Transform3::from_row_major_3x4(&[
-            -0.0079802, -0.9998541, 0.0151049, 0.151, 0.118497, -0.0159445, -0.9928264, -0.461,
-            0.9929224, -0.0061331, 0.1186069, -0.915,
+            -0.0079802, -0.9998541, 0.0151049, 0.151, 0.118497, -0.0159445, -0.9928264, -0.461, 0.9929224, -0.0061331,
+            0.1186069, -0.915,
         ])
         .expect("constant calibration is valid"),
     }

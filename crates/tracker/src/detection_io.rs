@@ -89,12 +89,7 @@ fn parse_number(token: &str, column: usize) -> std::result::Result<f64, String> 
 }
 
 /// Keeps a parsed detection, or counts why it is dropped.
-fn keep(
-    det: Detection,
-    options: &ReadOptions,
-    dropped: &mut DropCounts,
-    where_: &str,
-) -> Option<Detection> {
+fn keep(det: Detection, options: &ReadOptions, dropped: &mut DropCounts, where_: &str) -> Option<Detection> {
     if !det.is_valid() {
         let b = &det.camera_box;
         tracing::warn!(
@@ -150,10 +145,7 @@ fn parse_kitti_line(line: &str) -> std::result::Result<Option<Detection>, String
 }
 
 /// Reads one per-frame KITTI detection file. `DontCare` lines are skipped.
-pub fn read_kitti_detection_file(
-    path: &Path,
-    options: &ReadOptions,
-) -> Result<(Vec<Detection>, DropCounts)> {
+pub fn read_kitti_detection_file(path: &Path, options: &ReadOptions) -> Result<(Vec<Detection>, DropCounts)> {
     let text = std::fs::read_to_string(path).map_err(|e| TrackerError::io(path, e))?;
     let mut dropped = DropCounts::default();
     let mut out = Vec::new();
@@ -190,11 +182,7 @@ pub fn read_kitti_detection_dir(dir: &Path, options: &ReadOptions) -> Result<Det
         set.frames.insert(frame, dets);
     }
     if set.dropped.invalid > 0 {
-        tracing::warn!(
-            "{}: dropped {} invalid detections",
-            dir.display(),
-            set.dropped.invalid
-        );
+        tracing::warn!("{}: dropped {} invalid detections", dir.display(), set.dropped.invalid);
     }
     Ok(set)
 }
@@ -212,20 +200,15 @@ fn parse_ab3dmot_line(line: &str) -> std::result::Result<(FrameId, Detection), S
     let integer = |i: usize| -> std::result::Result<i64, String> {
         let v = parse_number(tokens[i], i + 1)?;
         if v.fract() != 0.0 || !v.is_finite() {
-            return Err(format!(
-                "column {} is not an integer: {:?}",
-                i + 1,
-                tokens[i]
-            ));
+            return Err(format!("column {} is not an integer: {:?}", i + 1, tokens[i]));
         }
         Ok(v as i64)
     };
     let frame = integer(0)?;
     let frame = FrameId::try_from(frame).map_err(|_| format!("frame {frame} is out of range"))?;
     let class_id = integer(1)?;
-    let class = ab3dmot_class(class_id).ok_or_else(|| {
-        format!("unknown class id {class_id} (AB3DMOT uses 1 Pedestrian, 2 Car, 3 Cyclist)")
-    })?;
+    let class = ab3dmot_class(class_id)
+        .ok_or_else(|| format!("unknown class id {class_id} (AB3DMOT uses 1 Pedestrian, 2 Car, 3 Cyclist)"))?;
     let mut numbers = [0.0f64; 15];
     for (i, token) in tokens.iter().enumerate().skip(2) {
         numbers[i] = parse_number(token, i + 1)?;
@@ -254,8 +237,7 @@ pub fn read_ab3dmot_detections(path: &Path, options: &ReadOptions) -> Result<Det
         if line.trim().is_empty() {
             continue;
         }
-        let (frame, det) =
-            parse_ab3dmot_line(line).map_err(|m| TrackerError::line(path, i + 1, m))?;
+        let (frame, det) = parse_ab3dmot_line(line).map_err(|m| TrackerError::line(path, i + 1, m))?;
         let where_ = format!("{}:{}", path.display(), i + 1);
         if let Some(det) = keep(det, options, &mut set.dropped, &where_) {
             set.frames.entry(frame).or_default().push(det);
@@ -268,8 +250,7 @@ pub fn read_ab3dmot_detections(path: &Path, options: &ReadOptions) -> Result<Det
 mod tests {
     use super::*;
 
-    const KITTI: &str =
-        "Car 0.00 0 -1.57 600.0 170.0 650.0 210.0 1.50 1.80 4.00 1.00 1.70 20.00 -1.52 0.93";
+    const KITTI: &str = "Car 0.00 0 -1.57 600.0 170.0 650.0 210.0 1.50 1.80 4.00 1.00 1.70 20.00 -1.52 0.93";
     const AB3DMOT: &str = "0,2,296.5,161.6,455.2,292.0,8.4,2.0,1.8,4.4,-4.6,1.9,13.5,1.9,1.6";
 
     #[test]
@@ -277,7 +258,11 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("00007.txt");
         let no_score = "Pedestrian 0.5 1 0.2 1 2 3 4 1.7 0.6 0.8 -2.0 1.6 9.0 0.1";
-        std::fs::write(&path, format!("{KITTI}\n\n{no_score}\nDontCare -1 -1 -10 1 2 3 4 -1 -1 -1 -1000 -1000 -1000 -10 0\n")).unwrap();
+        std::fs::write(
+            &path,
+            format!("{KITTI}\n\n{no_score}\nDontCare -1 -1 -10 1 2 3 4 -1 -1 -1 -1000 -1000 -1000 -10 0\n"),
+        )
+        .unwrap();
         let set = read_kitti_detection_dir(dir.path(), &ReadOptions::default()).unwrap();
         let dets = &set.frames[&7];
         assert_eq!(dets.len(), 2);
@@ -304,10 +289,7 @@ mod tests {
         assert_eq!(all.frames[&3][0].score, -3.2);
         assert_eq!(all.frame_range(), vec![0, 1, 2, 3]);
         assert_eq!(
-            all.dense(&[0, 1, 3])
-                .iter()
-                .map(Vec::len)
-                .collect::<Vec<_>>(),
+            all.dense(&[0, 1, 3]).iter().map(Vec::len).collect::<Vec<_>>(),
             [1, 0, 1]
         );
         let kept = read_ab3dmot_detections(&path, &ReadOptions { min_score: 0.0 }).unwrap();
@@ -340,38 +322,25 @@ mod tests {
         let err = read_kitti_detection_file(&path, &ReadOptions::default())
             .unwrap_err()
             .to_string();
-        assert!(
-            err.contains("00003.txt:2") && err.contains("4 columns"),
-            "{err}"
-        );
+        assert!(err.contains("00003.txt:2") && err.contains("4 columns"), "{err}");
         std::fs::write(&path, KITTI.replace("1.80", "wide")).unwrap();
         let err = read_kitti_detection_file(&path, &ReadOptions::default())
             .unwrap_err()
             .to_string();
-        assert!(
-            err.contains("00003.txt:1") && err.contains("\"wide\""),
-            "{err}"
-        );
+        assert!(err.contains("00003.txt:1") && err.contains("\"wide\""), "{err}");
 
         let seq = dir.path().join("seq.txt");
         std::fs::write(&seq, format!("{AB3DMOT}\n{AB3DMOT}\n1,2,3\n")).unwrap();
         let err = read_ab3dmot_detections(&seq, &ReadOptions::default())
             .unwrap_err()
             .to_string();
-        assert!(
-            err.contains("seq.txt:3") && err.contains("3 comma-separated"),
-            "{err}"
-        );
+        assert!(err.contains("seq.txt:3") && err.contains("3 comma-separated"), "{err}");
         std::fs::write(&seq, AB3DMOT.replacen(",2,", ",7,", 1)).unwrap();
         let err = read_ab3dmot_detections(&seq, &ReadOptions::default())
             .unwrap_err()
             .to_string();
-        assert!(
-            err.contains("seq.txt:1") && err.contains("class id 7"),
-            "{err}"
-        );
-        let missing =
-            read_ab3dmot_detections(&dir.path().join("none.txt"), &ReadOptions::default());
+        assert!(err.contains("seq.txt:1") && err.contains("class id 7"), "{err}");
+        let missing = read_ab3dmot_detections(&dir.path().join("none.txt"), &ReadOptions::default());
         assert!(missing.unwrap_err().to_string().contains("none.txt"));
     }
 }

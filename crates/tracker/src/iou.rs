@@ -97,18 +97,13 @@ pub fn convex_hull_area(points: &[Point2]) -> f64 {
     }
     let lower_len = hull.len() + 1;
     for &p in pts.iter().rev().skip(1) {
-        while hull.len() >= lower_len && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
-        {
+        while hull.len() >= lower_len && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
             hull.pop();
         }
         hull.push(p);
     }
     hull.pop(); // the first point closes the upper chain
-    if hull.len() < 3 {
-        0.0
-    } else {
-        signed_area(&hull).abs()
-    }
+    if hull.len() < 3 { 0.0 } else { signed_area(&hull).abs() }
 }
 
 /// Overlap and enclosing span of the vertical extents `[y − h, y]` (y points down).
@@ -141,13 +136,7 @@ fn overlap(a: &CameraBox, b: &CameraBox, ca: &[Point2; 4], cb: &[Point2; 4]) -> 
     };
     let intersection = inter_area * dy;
     let union = a.l * a.w * a.h + b.l * b.w * b.h - intersection;
-    (
-        Overlap {
-            intersection,
-            union,
-        },
-        span,
-    )
+    (Overlap { intersection, union }, span)
 }
 
 /// 3D intersection over union, in [0, 1].

@@ -191,9 +191,6 @@ mod tests {
         // −3.1 is 0.083 rad away from 3.1 across ±π, not 6.2 rad.
         kf.update(&z([0.0, 0.0, 0.0, -3.1, 4.0, 2.0, 1.5]), &config);
         let yaw = kf.x[YAW];
-        assert!(
-            yaw.abs() > 3.1 && yaw.abs() <= std::f64::consts::PI,
-            "{yaw}"
-        );
+        assert!(yaw.abs() > 3.1 && yaw.abs() <= std::f64::consts::PI, "{yaw}");
     }
 }

@@ -26,8 +26,8 @@ mod tracks_io;
 pub use association::{Assignment, associate};
 pub use detection::{Detection, TrackedBox, transform_camera_box, wrap_angle};
 pub use detection_io::{
-    DetectionSet, DropCounts, ReadOptions, ab3dmot_class, read_ab3dmot_detections,
-    read_kitti_detection_dir, read_kitti_detection_file,
+    DetectionSet, DropCounts, ReadOptions, ab3dmot_class, read_ab3dmot_detections, read_kitti_detection_dir,
+    read_kitti_detection_file,
 };
 pub use detector::{DetectorConfig, LidarObject, detect, detect_lidar};
 pub use error::{Result, TrackerError};
@@ -35,8 +35,8 @@ pub use iou::{bev_corners, convex_hull_area, convex_intersection_area, giou_3d, 
 pub use kalman::{ConstantVelocityKalman, KalmanConfig, Measurement, State};
 pub use tracker::{AssociationMetric, Tracker, TrackerConfig, align_yaw, track_sequence};
 pub use tracks_io::{
-    ImageSize, VOD_IMAGE_SIZE, alpha_of, project_box_2d, read_kitti_tracking, tracked_to_label,
-    write_kitti_tracking, write_label_track_pre,
+    ImageSize, VOD_IMAGE_SIZE, alpha_of, project_box_2d, read_kitti_tracking, tracked_to_label, write_kitti_tracking,
+    write_label_track_pre,
 };
 
 /// Synthetic scenes for tests and benchmarks.

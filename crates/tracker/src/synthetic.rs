@@ -98,15 +98,11 @@ pub fn lidar_scene(boxes: &[SceneBox], settings: &ScanSettings) -> Vec<LidarPoin
     let n = (2.0 * extent / ground_spacing) as i64;
     for i in 0..=n {
         for j in 0..=n {
-            let (x, y) = (
-                -extent + i as f64 * ground_spacing,
-                -extent + j as f64 * ground_spacing,
-            );
+            let (x, y) = (-extent + i as f64 * ground_spacing, -extent + j as f64 * ground_spacing);
             let inside_any = boxes.iter().any(|b| {
                 let (s, c) = b.yaw.sin_cos();
                 let (dx, dy) = (x - b.centre[0], y - b.centre[1]);
-                (dx * c + dy * s).abs() <= b.size[0] / 2.0
-                    && (-dx * s + dy * c).abs() <= b.size[1] / 2.0
+                (dx * c + dy * s).abs() <= b.size[0] / 2.0 && (-dx * s + dy * c).abs() <= b.size[1] / 2.0
             });
             if !inside_any {
                 push(Vec3::new(x, y, ground_z(x)), &mut rng);
@@ -137,19 +133,13 @@ pub fn lidar_scene(boxes: &[SceneBox], settings: &ScanSettings) -> Vec<LidarPoin
                 for k in 0..=steps(h) {
                     let t = a as f64 / steps(span) as f64 - 0.5;
                     let z = k as f64 / steps(h) as f64 * h;
-                    push(
-                        wall_centre + along * (t * span) + Vec3::new(0.0, 0.0, z),
-                        &mut rng,
-                    );
+                    push(wall_centre + along * (t * span) + Vec3::new(0.0, 0.0, z), &mut rng);
                 }
             }
         }
         for a in 0..=steps(l) {
             for k in 0..=steps(w) {
-                let (tl, tw) = (
-                    a as f64 / steps(l) as f64 - 0.5,
-                    k as f64 / steps(w) as f64 - 0.5,
-                );
+                let (tl, tw) = (a as f64 / steps(l) as f64 - 0.5, k as f64 / steps(w) as f64 - 0.5);
                 push(
                     centre + axis_l * (tl * l) + axis_w * (tw * w) + Vec3::new(0.0, 0.0, h),
                     &mut rng,
@@ -163,12 +153,7 @@ pub fn lidar_scene(boxes: &[SceneBox], settings: &ScanSettings) -> Vec<LidarPoin
 /// A detection sequence of `objects` cars moving at constant velocity in camera
 /// coordinates over `frames` frames, with position noise of ±`noise` m and scores in
 /// [0.5, 1). Objects are spread over a 40 × 50 m area ahead of the camera.
-pub fn detection_sequence(
-    objects: usize,
-    frames: usize,
-    noise: f64,
-    seed: u64,
-) -> Vec<Vec<Detection>> {
+pub fn detection_sequence(objects: usize, frames: usize, noise: f64, seed: u64) -> Vec<Vec<Detection>> {
     let mut rng = SplitMix(seed);
     let starts: Vec<(Vec3, Vec3, f64)> = (0..objects)
         .map(|k| {

@@ -71,15 +71,7 @@ struct Track {
 }
 
 fn measurement_of(b: &CameraBox) -> Measurement {
-    Measurement::from_column_slice(&[
-        b.location.x,
-        b.location.y,
-        b.location.z,
-        b.rotation_y,
-        b.l,
-        b.w,
-        b.h,
-    ])
+    Measurement::from_column_slice(&[b.location.x, b.location.y, b.location.z, b.rotation_y, b.l, b.w, b.h])
 }
 
 impl Track {
@@ -156,11 +148,7 @@ impl Tracker {
     /// world so the ego vehicle's motion does not look like object motion. A frame without
     /// a pose reuses the previous frame's pose. Returns the confirmed tracks that a detection
     /// updated in this frame, in this frame's camera coordinates, sorted by id.
-    pub fn update(
-        &mut self,
-        detections: &[Detection],
-        world_from_camera: Option<&Transform3>,
-    ) -> Vec<TrackedBox> {
+    pub fn update(&mut self, detections: &[Detection], world_from_camera: Option<&Transform3>) -> Vec<TrackedBox> {
         self.frame_count += 1;
         let reference_from_camera = match world_from_camera {
             Some(world_from_camera) => {
@@ -196,12 +184,7 @@ impl Tracker {
         }
         let predicted: Vec<CameraBox> = self.tracks.iter().map(Track::camera_box).collect();
         let similarity = self.similarity(&predicted, &valid, &boxes);
-        let assignment = associate(
-            &similarity,
-            self.tracks.len(),
-            boxes.len(),
-            self.config.threshold,
-        );
+        let assignment = associate(&similarity, self.tracks.len(), boxes.len(), self.config.threshold);
 
         for &(t, d) in &assignment.matches {
             let track = &mut self.tracks[t];
@@ -219,10 +202,7 @@ impl Tracker {
             self.tracks.push(Track {
                 id: self.next_id,
                 class: valid[d].class.clone(),
-                filter: ConstantVelocityKalman::new(
-                    &measurement_of(&boxes[d]),
-                    &self.config.kalman,
-                ),
+                filter: ConstantVelocityKalman::new(&measurement_of(&boxes[d]), &self.config.kalman),
                 hits: 1,
                 misses: 0,
                 confirmed: false,
@@ -265,12 +245,7 @@ impl Tracker {
     }
 
     /// Row-major `tracks × detections` similarity; −∞ where classes differ (class-aware).
-    fn similarity(
-        &self,
-        predicted: &[CameraBox],
-        detections: &[&Detection],
-        boxes: &[CameraBox],
-    ) -> Vec<f64> {
+    fn similarity(&self, predicted: &[CameraBox], detections: &[&Detection], boxes: &[CameraBox]) -> Vec<f64> {
         let mut out = Vec::with_capacity(predicted.len() * boxes.len());
         for (track, p) in self.tracks.iter().zip(predicted) {
             for (d, b) in detections.iter().zip(boxes) {
@@ -343,14 +318,7 @@ mod tests {
         let first = tracker.update(&[car(0.0, 10.0, 0.0), car(5.0, 20.0, 0.0)], None);
         assert_eq!(first.iter().map(|t| t.id).collect::<Vec<_>>(), [1, 2]);
         // Frame 2: both moved a little, listed in the other order, plus a newcomer.
-        let second = tracker.update(
-            &[
-                car(5.3, 20.2, 0.0),
-                car(30.0, 40.0, 0.0),
-                car(0.2, 10.4, 0.0),
-            ],
-            None,
-        );
+        let second = tracker.update(&[car(5.3, 20.2, 0.0), car(30.0, 40.0, 0.0), car(0.2, 10.4, 0.0)], None);
         assert_eq!(id_near(&second, 0.2, 10.4), Some(1));
         assert_eq!(id_near(&second, 5.3, 20.2), Some(2));
         assert_eq!(id_near(&second, 30.0, 40.0), Some(3));
@@ -429,10 +397,7 @@ mod tests {
         // the ±π seam (−3.1 is 0.18 rad from 3.0).
         let flipped = tracker.update(&[car(0.0, 10.0, 3.0 - PI)], None);
         assert_eq!(flipped.len(), 1);
-        assert!(
-            (flipped[0].camera_box.rotation_y - 3.0).abs() < 1e-6,
-            "{flipped:?}"
-        );
+        assert!((flipped[0].camera_box.rotation_y - 3.0).abs() < 1e-6, "{flipped:?}");
         let seam = tracker.update(&[car(0.0, 10.0, -3.1)], None);
         let ry = seam[0].camera_box.rotation_y;
         assert!(ry > -PI && ry <= PI);
@@ -450,16 +415,10 @@ mod tests {
         // the car comes 1.5 m closer each frame, in the world it stands still.
         let poses: Vec<Transform3> = (0..8)
             .map(|k| {
-                Transform3::from_parts(
-                    cmflow_geometry::Mat3::identity(),
-                    Vec3::new(0.0, 0.0, 1.5 * k as f64),
-                )
-                .unwrap()
+                Transform3::from_parts(cmflow_geometry::Mat3::identity(), Vec3::new(0.0, 0.0, 1.5 * k as f64)).unwrap()
             })
             .collect();
-        let frames: Vec<Vec<Detection>> = (0..8)
-            .map(|k| vec![car(2.0, 30.0 - 1.5 * k as f64, 0.0)])
-            .collect();
+        let frames: Vec<Vec<Detection>> = (0..8).map(|k| vec![car(2.0, 30.0 - 1.5 * k as f64, 0.0)]).collect();
         let with = track_sequence(&frames, Some(&poses), &TrackerConfig::default()).unwrap();
         let without = track_sequence(&frames, None, &TrackerConfig::default()).unwrap();
         let last_with = &with[7][0];

@@ -7,9 +7,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use cmflow_geometry::{Calibration, CameraBox, Vec3};
-use cmflow_vod::{
-    FrameId, LabelColumns, ObjectClass, ObjectLabel, frame_name, write_atomic, write_labels,
-};
+use cmflow_vod::{FrameId, LabelColumns, ObjectClass, ObjectLabel, frame_name, write_atomic, write_labels};
 
 use crate::detection::{TrackedBox, wrap_angle};
 use crate::error::{Result, TrackerError};
@@ -38,12 +36,7 @@ pub fn alpha_of(b: &CameraBox) -> f64 {
 /// clipped to the image. `None` when a corner is behind the camera (the bounds of a
 /// projection through the camera plane are meaningless) or the box misses the image.
 pub fn project_box_2d(b: &CameraBox, calib: &Calibration, image: ImageSize) -> Option<[f64; 4]> {
-    let mut bounds = [
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    ];
+    let mut bounds = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
     for [x, z] in bev_corners(b) {
         for y in [b.location.y, b.location.y - b.h] {
             let px = calib.project_rect(&Vec3::new(x, y, z))?;
@@ -64,18 +57,12 @@ pub fn project_box_2d(b: &CameraBox, calib: &Calibration, image: ImageSize) -> O
 }
 
 fn bbox_or_unknown(b: &CameraBox, calib: Option<&Calibration>, image: ImageSize) -> [f64; 4] {
-    calib
-        .and_then(|c| project_box_2d(b, c, image))
-        .unwrap_or([-1.0; 4])
+    calib.and_then(|c| project_box_2d(b, c, image)).unwrap_or([-1.0; 4])
 }
 
 /// A tracked box as a 17-column AB3DMOT label (`truncated` and `occluded` −1, as AB3DMOT
 /// writes them).
-pub fn tracked_to_label(
-    t: &TrackedBox,
-    calib: Option<&Calibration>,
-    image: ImageSize,
-) -> ObjectLabel {
+pub fn tracked_to_label(t: &TrackedBox, calib: Option<&Calibration>, image: ImageSize) -> ObjectLabel {
     let b = &t.camera_box;
     ObjectLabel {
         class: t.class.clone(),
@@ -137,8 +124,7 @@ pub fn read_kitti_tracking(path: &Path) -> Result<BTreeMap<FrameId, Vec<TrackedB
         if line.trim().is_empty() {
             continue;
         }
-        let (frame, tracked) =
-            parse_tracking_line(line).map_err(|m| TrackerError::line(path, i + 1, m))?;
+        let (frame, tracked) = parse_tracking_line(line).map_err(|m| TrackerError::line(path, i + 1, m))?;
         out.entry(frame).or_default().push(tracked);
     }
     Ok(out)
@@ -155,22 +141,15 @@ fn parse_tracking_line(line: &str) -> std::result::Result<(FrameId, TrackedBox),
     let number = |i: usize| -> std::result::Result<f64, String> {
         match tokens[i].parse::<f64>() {
             Ok(v) if v.is_finite() => Ok(v),
-            _ => Err(format!(
-                "column {} is not a finite number: {:?}",
-                i + 1,
-                tokens[i]
-            )),
+            _ => Err(format!("column {} is not a finite number: {:?}", i + 1, tokens[i])),
         }
     };
     let frame: FrameId = tokens[0]
         .parse()
         .map_err(|_| format!("frame (column 1) is not a frame number: {:?}", tokens[0]))?;
-    let id: u64 = tokens[1].parse().map_err(|_| {
-        format!(
-            "track id (column 2) is not a non-negative integer: {:?}",
-            tokens[1]
-        )
-    })?;
+    let id: u64 = tokens[1]
+        .parse()
+        .map_err(|_| format!("track id (column 2) is not a non-negative integer: {:?}", tokens[1]))?;
     let camera_box = CameraBox {
         h: number(10)?,
         w: number(11)?,
@@ -202,10 +181,7 @@ pub fn write_label_track_pre(
     image: ImageSize,
 ) -> Result<()> {
     for (frame, tracks) in frames {
-        let labels: Vec<ObjectLabel> = tracks
-            .iter()
-            .map(|t| tracked_to_label(t, calib, image))
-            .collect();
+        let labels: Vec<ObjectLabel> = tracks.iter().map(|t| tracked_to_label(t, calib, image)).collect();
         let path = dir.join(format!("{}.txt", frame_name(*frame)));
         write_labels(&path, &labels, LabelColumns::Ab3dmot)?;
     }
@@ -258,21 +234,15 @@ mod tests {
     #[test]
     fn projection_centres_a_box_ahead_and_rejects_one_behind() {
         let calib = vod_calib();
-        let [x1, y1, x2, y2] =
-            project_box_2d(&tracked(1, 0.0, 20.0).camera_box, &calib, VOD_IMAGE_SIZE).unwrap();
+        let [x1, y1, x2, y2] = project_box_2d(&tracked(1, 0.0, 20.0).camera_box, &calib, VOD_IMAGE_SIZE).unwrap();
         assert!(x1 < 961.3 && x2 > 961.3 && y1 < y2, "{x1} {y1} {x2} {y2}");
         // Bottom at y = 1.6 m, 20 m ahead (nearest corner ≈ 18.8 m): about 625 + 1495·1.6/18.8.
         assert!((y2 - (624.9 + 1495.5 * 1.6 / 18.3)).abs() < 20.0, "{y2}");
-        assert!(
-            project_box_2d(&tracked(1, 0.0, -20.0).camera_box, &calib, VOD_IMAGE_SIZE).is_none()
-        );
+        assert!(project_box_2d(&tracked(1, 0.0, -20.0).camera_box, &calib, VOD_IMAGE_SIZE).is_none());
         // Far to the side: in front, but outside the image.
-        assert!(
-            project_box_2d(&tracked(1, 200.0, 5.0).camera_box, &calib, VOD_IMAGE_SIZE).is_none()
-        );
+        assert!(project_box_2d(&tracked(1, 200.0, 5.0).camera_box, &calib, VOD_IMAGE_SIZE).is_none());
         // Near the left edge: clipped to column 0.
-        let clipped =
-            project_box_2d(&tracked(1, -8.0, 10.0).camera_box, &calib, VOD_IMAGE_SIZE).unwrap();
+        let clipped = project_box_2d(&tracked(1, -8.0, 10.0).camera_box, &calib, VOD_IMAGE_SIZE).unwrap();
         assert_eq!(clipped[0], 0.0);
     }
 
@@ -303,23 +273,14 @@ mod tests {
 
         std::fs::write(&path, "0 1 Car -1 -1 0 1 2 3 4 1 1 1 0 0\n").unwrap();
         let err = read_kitti_tracking(&path).unwrap_err().to_string();
-        assert!(
-            err.contains("0000.txt:1") && err.contains("15 columns"),
-            "{err}"
-        );
+        assert!(err.contains("0000.txt:1") && err.contains("15 columns"), "{err}");
     }
 
     #[test]
     fn kitti_tracking_golden_line() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("0001.txt");
-        write_kitti_tracking(
-            &path,
-            &[(7, vec![tracked(1, 0.0, 20.0)])],
-            None,
-            VOD_IMAGE_SIZE,
-        )
-        .unwrap();
+        write_kitti_tracking(&path, &[(7, vec![tracked(1, 0.0, 20.0)])], None, VOD_IMAGE_SIZE).unwrap();
         assert_eq!(
             std::fs::read_to_string(&path).unwrap(),
             "7 1 Car -1 -1 0.3 -1 -1 -1 -1 1.5 1.8 4.1 0 1.6 20 0.3 0.8125\n"

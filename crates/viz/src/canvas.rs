@@ -96,11 +96,7 @@ impl Canvas {
         }
         let steps = (b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil().min(1e5) as usize;
         for i in 0..=steps {
-            let t = if steps == 0 {
-                0.0
-            } else {
-                i as f64 / steps as f64
-            };
+            let t = if steps == 0 { 0.0 } else { i as f64 / steps as f64 };
             let x = a.0 + (b.0 - a.0) * t;
             let y = a.1 + (b.1 - a.1) * t;
             self.set(x.round() as i64, y.round() as i64, color);

@@ -49,10 +49,11 @@ pub fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<(),
     }
     let mut bytes = Vec::new();
     let encoder = image::codecs::png::PngEncoder::new(&mut bytes);
-    image::ImageEncoder::write_image(encoder, rgb, width, height, image::ExtendedColorType::Rgb8)
-        .map_err(|e| VizError::Encode {
-        path: path.to_owned(),
-        message: e.to_string(),
+    image::ImageEncoder::write_image(encoder, rgb, width, height, image::ExtendedColorType::Rgb8).map_err(|e| {
+        VizError::Encode {
+            path: path.to_owned(),
+            message: e.to_string(),
+        }
     })?;
     cmflow_vod::write_atomic(path, &bytes)?;
     Ok(())
@@ -71,9 +72,6 @@ mod tests {
         let back = image::open(&path).unwrap().to_rgb8();
         assert_eq!(back.dimensions(), (4, 3));
         assert_eq!(back.into_raw(), rgb);
-        assert!(matches!(
-            write_png(&path, 5, 3, &rgb),
-            Err(VizError::BufferSize { .. })
-        ));
+        assert!(matches!(write_png(&path, 5, 3, &rgb), Err(VizError::BufferSize { .. })));
     }
 }

@@ -43,8 +43,7 @@ pub fn read_calib(path: &Path) -> Result<Calibration> {
     let r0 = get("R0_rect", 9)?
         .map(|(_, v)| Mat3::from_row_slice(&v))
         .unwrap_or_else(Mat3::identity);
-    let (tr_line, tr) = get("Tr_velo_to_cam", 12)?
-        .ok_or_else(|| VodError::format(path, "no Tr_velo_to_cam line"))?;
+    let (tr_line, tr) = get("Tr_velo_to_cam", 12)?.ok_or_else(|| VodError::format(path, "no Tr_velo_to_cam line"))?;
     let camera_from_sensor = Transform3::from_row_major_3x4(&tr)
         .map_err(|e| VodError::line(path, tr_line, format!("Tr_velo_to_cam: {e}")))?;
     if p2.iter().chain(r0.iter()).any(|v| !v.is_finite()) {
@@ -78,14 +77,9 @@ pub fn write_calib(path: &Path, calib: &Calibration) -> Result<()> {
             .flat_map(|r| (0..3).map(move |c| (r, c)))
             .map(|(r, c)| calib.r0_rect[(r, c)]),
     );
-    let tr = join(
-        calib.camera_from_sensor.to_row_major()[..12]
-            .iter()
-            .copied(),
-    );
-    let text = format!(
-        "P0: {p2}\nP1: {p2}\nP2: {p2}\nP3: {p2}\nR0_rect: {r0}\nTr_velo_to_cam: {tr}\nTr_imu_to_velo: \n"
-    );
+    let tr = join(calib.camera_from_sensor.to_row_major()[..12].iter().copied());
+    let text =
+        format!("P0: {p2}\nP1: {p2}\nP2: {p2}\nP3: {p2}\nR0_rect: {r0}\nTr_velo_to_cam: {tr}\nTr_imu_to_velo: \n");
     write_atomic(path, text.as_bytes())
 }
 
@@ -96,17 +90,9 @@ mod tests {
     #[test]
     fn missing_and_malformed_calib_are_errors() {
         let dir = tempfile::tempdir().unwrap();
-        assert!(
-            read_calib(&dir.path().join("none.txt"))
-                .unwrap_err()
-                .is_missing()
-        );
+        assert!(read_calib(&dir.path().join("none.txt")).unwrap_err().is_missing());
         let path = dir.path().join("bad.txt");
-        std::fs::write(
-            &path,
-            "P2: 1 2 3\nTr_velo_to_cam: 1 0 0 0 0 1 0 0 0 0 1 0\n",
-        )
-        .unwrap();
+        std::fs::write(&path, "P2: 1 2 3\nTr_velo_to_cam: 1 0 0 0 0 1 0 0 0 0 1 0\n").unwrap();
         let err = read_calib(&path).unwrap_err().to_string();
         assert!(err.contains("bad.txt:1") && err.contains("P2"), "{err}");
         std::fs::write(
@@ -117,11 +103,6 @@ mod tests {
         let err = read_calib(&path).unwrap_err().to_string();
         assert!(err.contains("bad.txt:2"), "{err}");
         std::fs::write(&path, "P2: 1 0 0 0 0 1 0 0 0 0 1 0\n").unwrap();
-        assert!(
-            read_calib(&path)
-                .unwrap_err()
-                .to_string()
-                .contains("Tr_velo_to_cam")
-        );
+        assert!(read_calib(&path).unwrap_err().to_string().contains("Tr_velo_to_cam"));
     }
 }

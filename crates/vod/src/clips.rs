@@ -71,9 +71,7 @@ impl std::str::FromStr for Split {
             "train" => Ok(Split::Train),
             "val" => Ok(Split::Val),
             "test" => Ok(Split::Test),
-            other => Err(format!(
-                "unknown split {other:?} (expected train, val or test)"
-            )),
+            other => Err(format!("unknown split {other:?} (expected train, val or test)")),
         }
     }
 }
@@ -123,10 +121,7 @@ impl ClipSet {
     fn validate(&self) -> std::result::Result<(), String> {
         for (name, r) in &self.clips {
             if r.first > r.last {
-                return Err(format!(
-                    "clip {name}: first {} is after last {}",
-                    r.first, r.last
-                ));
+                return Err(format!("clip {name}: first {} is after last {}", r.first, r.last));
             }
         }
         let mut ranges: Vec<(&String, &ClipRange)> = self.clips.iter().collect();
@@ -180,24 +175,20 @@ impl ClipSet {
     /// Reads a split file (TOML, see the module docs).
     pub fn read(path: &Path) -> Result<Self> {
         let text = read_text(path)?;
-        let set: ClipSet = toml::from_str(&text)
-            .map_err(|e| VodError::format(path, format!("invalid split file: {e}")))?;
+        let set: ClipSet =
+            toml::from_str(&text).map_err(|e| VodError::format(path, format!("invalid split file: {e}")))?;
         set.validate().map_err(|m| VodError::format(path, m))?;
         Ok(set)
     }
 
     /// Formats as TOML.
     pub fn to_toml(&self) -> String {
-        let mut text =
-            String::from("[clips]            # name = inclusive range of 5-digit frame ids\n");
+        let mut text = String::from("[clips]            # name = inclusive range of 5-digit frame ids\n");
         let mut names: Vec<&String> = self.clips.keys().collect();
         names.sort_by_key(|n| natural_key(n));
         for name in names {
             let r = self.clips[name];
-            text.push_str(&format!(
-                "{name} = {{ first = {}, last = {} }}\n",
-                r.first, r.last
-            ));
+            text.push_str(&format!("{name} = {{ first = {}, last = {} }}\n", r.first, r.last));
         }
         text.push_str("\n[splits]\n");
         for split in Split::ALL {
@@ -219,15 +210,9 @@ impl ClipSet {
 
 /// Sort key that orders `delft_2` before `delft_10`.
 fn natural_key(name: &str) -> (String, u64, String) {
-    let digits_at = name
-        .rfind(|c: char| !c.is_ascii_digit())
-        .map_or(0, |i| i + 1);
+    let digits_at = name.rfind(|c: char| !c.is_ascii_digit()).map_or(0, |i| i + 1);
     let (stem, digits) = name.split_at(digits_at);
-    (
-        stem.to_owned(),
-        digits.parse().unwrap_or(u64::MAX),
-        name.to_owned(),
-    )
+    (stem.to_owned(), digits.parse().unwrap_or(u64::MAX), name.to_owned())
 }
 
 /// CMFlow's clip table and split of View-of-Delft (SPEC §1.1).
@@ -283,19 +268,12 @@ mod tests {
         set.validate().unwrap();
         let count = |s| {
             let clips = set.clips_of(s);
-            (
-                clips.len(),
-                clips.iter().map(|(_, r)| r.pairs()).sum::<usize>(),
-            )
+            (clips.len(), clips.iter().map(|(_, r)| r.pairs()).sum::<usize>())
         };
         assert_eq!(count(Split::Train), (13, 4649));
         assert_eq!(count(Split::Val), (4, 1292));
         assert_eq!(count(Split::Test), (7, 2717));
-        let test: Vec<String> = set
-            .clips_of(Split::Test)
-            .into_iter()
-            .map(|(n, _)| n)
-            .collect();
+        let test: Vec<String> = set.clips_of(Split::Test).into_iter().map(|(n, _)| n).collect();
         assert_eq!(
             test,
             [
@@ -323,25 +301,16 @@ mod tests {
             files += 1;
         }
         assert_eq!(files, 24);
-        let yaml =
-            std::fs::read_to_string(shared.join("data/vod-cmflow/scene_flow_split_info.yaml"))
-                .unwrap();
+        let yaml = std::fs::read_to_string(shared.join("data/vod-cmflow/scene_flow_split_info.yaml")).unwrap();
         for split in Split::ALL {
             let line = yaml
                 .lines()
                 .find(|l| l.starts_with(&format!("{}:", split.name())))
                 .unwrap();
             let listed = line.matches("delft_").count();
-            let full = yaml[yaml.find(line).unwrap()..]
-                .split(']')
-                .next()
-                .unwrap()
-                .to_owned();
+            let full = yaml[yaml.find(line).unwrap()..].split(']').next().unwrap().to_owned();
             for (name, _) in set.clips_of(split) {
-                assert!(
-                    full.contains(&format!("'{name}'")),
-                    "{name} not in {split} of the yaml"
-                );
+                assert!(full.contains(&format!("'{name}'")), "{name} not in {split} of the yaml");
             }
             assert!(listed > 0);
         }
@@ -354,13 +323,12 @@ mod tests {
         assert_eq!(back, set);
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("split.toml");
-        std::fs::write(&path, "[clips]\na = { first = 0, last = 5 }\nb = { first = 5, last = 9 }\n[splits]\ntrain = [\"a\"]\n").unwrap();
-        assert!(
-            ClipSet::read(&path)
-                .unwrap_err()
-                .to_string()
-                .contains("overlap")
-        );
+        std::fs::write(
+            &path,
+            "[clips]\na = { first = 0, last = 5 }\nb = { first = 5, last = 9 }\n[splits]\ntrain = [\"a\"]\n",
+        )
+        .unwrap();
+        assert!(ClipSet::read(&path).unwrap_err().to_string().contains("overlap"));
         std::fs::write(
             &path,
             "[clips]\na = { first = 0, last = 5 }\n[splits]\ntest = [\"zz\"]\n",

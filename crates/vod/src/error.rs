@@ -24,9 +24,7 @@ pub enum VodError {
 impl VodError {
     pub(crate) fn io(path: &std::path::Path, source: std::io::Error) -> Self {
         if source.kind() == std::io::ErrorKind::NotFound {
-            Self::Missing {
-                path: path.to_owned(),
-            }
+            Self::Missing { path: path.to_owned() }
         } else {
             Self::Io {
                 path: path.to_owned(),

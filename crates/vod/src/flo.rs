@@ -36,10 +36,7 @@ pub fn read_flo(path: &Path) -> Result<FlowField> {
     }
     let (w, h) = (i32::from_le_bytes(word(4)), i32::from_le_bytes(word(8)));
     if w <= 0 || h <= 0 || w > 100_000 || h > 100_000 {
-        return Err(VodError::format(
-            path,
-            format!("implausible .flo size {w}×{h}"),
-        ));
+        return Err(VodError::format(path, format!("implausible .flo size {w}×{h}")));
     }
     let expected = 12 + w as usize * h as usize * 8;
     if bytes.len() != expected {
@@ -96,11 +93,6 @@ mod tests {
         assert_eq!(back.at(1, 1), (2.0, 2.5));
         let bytes = std::fs::read(&path).unwrap();
         std::fs::write(&path, &bytes[..bytes.len() - 4]).unwrap();
-        assert!(
-            read_flo(&path)
-                .unwrap_err()
-                .to_string()
-                .contains("expected")
-        );
+        assert!(read_flo(&path).unwrap_err().to_string().contains("expected"));
     }
 }

@@ -7,9 +7,7 @@ use crate::{Result, VodError, write_atomic};
 /// Width and height of an image, read from its header only.
 pub fn image_size(path: &Path) -> Result<(u32, u32)> {
     let reader = image::ImageReader::open(path).map_err(|e| VodError::io(path, e))?;
-    let reader = reader
-        .with_guessed_format()
-        .map_err(|e| VodError::io(path, e))?;
+    let reader = reader.with_guessed_format().map_err(|e| VodError::io(path, e))?;
     reader
         .into_dimensions()
         .map_err(|e| VodError::format(path, format!("cannot read image size: {e}")))
@@ -20,10 +18,7 @@ pub fn write_jpeg(path: &Path, width: u32, height: u32, rgb: &[u8], quality: u8)
     if rgb.len() != width as usize * height as usize * 3 {
         return Err(VodError::format(
             path,
-            format!(
-                "image buffer has {} bytes, expected {width}×{height}×3",
-                rgb.len()
-            ),
+            format!("image buffer has {} bytes, expected {width}×{height}×3", rgb.len()),
         ));
     }
     let mut bytes = Vec::new();

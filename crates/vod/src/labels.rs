@@ -158,10 +158,7 @@ pub fn parse_label_line(line: &str) -> std::result::Result<(ObjectLabel, LabelCo
     };
     let track = number(1)?;
     if track.fract() != 0.0 {
-        return Err(format!(
-            "track id (column 2) is not an integer: {:?}",
-            tokens[1]
-        ));
+        return Err(format!("track id (column 2) is not an integer: {:?}", tokens[1]));
     }
     let n = |k: usize| number(k + offset);
     let label = ObjectLabel {
@@ -179,10 +176,7 @@ pub fn parse_label_line(line: &str) -> std::result::Result<(ObjectLabel, LabelCo
         score: n(15)?,
     };
     if label.h < 0.0 || label.w < 0.0 || label.l < 0.0 {
-        return Err(format!(
-            "negative box size h={} w={} l={}",
-            label.h, label.w, label.l
-        ));
+        return Err(format!("negative box size h={} w={} l={}", label.h, label.w, label.l));
     }
     Ok((label, columns))
 }
@@ -227,7 +221,8 @@ mod tests {
     use super::*;
 
     const GT: &str = "bicycle 1757 1 -0.515 1692.86 873.01 1935.0 1064.73 0.996 0.458 1.737 5.230 2.477 8.676 0.0274 1";
-    const AB3DMOT: &str = "Cyclist 5339 -1.00 -1 -0.18 1238.34 904.49 825.52 1346.93 1.69 0.55 1.55 -11.90 1.68 2.16 -1.04 0.27";
+    const AB3DMOT: &str =
+        "Cyclist 5339 -1.00 -1 -0.18 1238.34 904.49 825.52 1346.93 1.69 0.55 1.55 -11.90 1.68 2.16 -1.04 0.27";
 
     #[test]
     fn parses_both_layouts() {
@@ -245,10 +240,7 @@ mod tests {
         assert_eq!(tr.rotation_y, -1.04);
         assert_eq!(tr.score, 0.27);
         for (label, cols) in [(gt, LabelColumns::TrackingGt), (tr, cols)] {
-            assert_eq!(
-                parse_label_line(&label.to_line(cols)).unwrap(),
-                (label, cols)
-            );
+            assert_eq!(parse_label_line(&label.to_line(cols)).unwrap(), (label, cols));
         }
     }
 
@@ -258,24 +250,11 @@ mod tests {
         let path = dir.path().join("00042.txt");
         std::fs::write(&path, format!("{GT}\nCar 1 2 3\n")).unwrap();
         let err = read_labels(&path).unwrap_err().to_string();
-        assert!(
-            err.contains("00042.txt:2") && err.contains("4 columns"),
-            "{err}"
-        );
+        assert!(err.contains("00042.txt:2") && err.contains("4 columns"), "{err}");
         std::fs::write(&path, GT.replace("1757", "17.5")).unwrap();
-        assert!(
-            read_labels(&path)
-                .unwrap_err()
-                .to_string()
-                .contains("track id")
-        );
+        assert!(read_labels(&path).unwrap_err().to_string().contains("track id"));
         std::fs::write(&path, GT.replace("0.996", "nan")).unwrap();
-        assert!(
-            read_labels(&path)
-                .unwrap_err()
-                .to_string()
-                .contains("not finite")
-        );
+        assert!(read_labels(&path).unwrap_err().to_string().contains("not finite"));
     }
 
     #[test]

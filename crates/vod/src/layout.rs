@@ -59,10 +59,7 @@ impl VodLayout {
     }
     /// `lidar/training/timestamps.txt` (optional; see [`crate::read_timestamps`]).
     pub fn timestamps(&self) -> PathBuf {
-        self.root
-            .join("lidar")
-            .join("training")
-            .join("timestamps.txt")
+        self.root.join("lidar").join("training").join("timestamps.txt")
     }
     /// `lidar/training/label_2/<id>.txt` (the tracking-id release for val/test labels).
     pub fn label(&self, frame: FrameId) -> PathBuf {

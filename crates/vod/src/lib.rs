@@ -23,13 +23,10 @@ pub use error::VodError;
 pub use flo::{FlowField, read_flo, write_flo};
 pub use fsutil::write_atomic;
 pub use image_io::{image_size, write_jpeg};
-pub use labels::{
-    LabelColumns, ObjectClass, ObjectLabel, parse_label_line, read_labels, write_labels,
-};
+pub use labels::{LabelColumns, ObjectClass, ObjectLabel, parse_label_line, read_labels, write_labels};
 pub use layout::{FrameId, VodLayout, frame_name};
 pub use pointcloud::{
-    LidarPoint, RadarPoint, ScanRead, read_lidar_bin, read_radar_bin, write_lidar_bin,
-    write_radar_bin,
+    LidarPoint, RadarPoint, ScanRead, read_lidar_bin, read_radar_bin, write_lidar_bin, write_radar_bin,
 };
 pub use pose::{ClipPoses, FramePoses, read_clip_poses, read_pose, write_pose};
 pub use timestamps::{read_timestamps, write_timestamps};

@@ -71,10 +71,7 @@ fn read_records<const W: usize>(path: &Path) -> Result<(Vec<[f32; W]>, usize)> {
     Ok((points, dropped))
 }
 
-fn write_records<const W: usize>(
-    path: &Path,
-    records: impl Iterator<Item = [f32; W]>,
-) -> Result<()> {
+fn write_records<const W: usize>(path: &Path, records: impl Iterator<Item = [f32; W]>) -> Result<()> {
     let mut bytes = Vec::new();
     for r in records {
         for v in r {
@@ -121,12 +118,7 @@ pub fn read_lidar_bin(path: &Path) -> Result<ScanRead<LidarPoint>> {
     let (raw, dropped) = read_records::<4>(path)?;
     let points = raw
         .into_iter()
-        .map(|[x, y, z, reflectance]| LidarPoint {
-            x,
-            y,
-            z,
-            reflectance,
-        })
+        .map(|[x, y, z, reflectance]| LidarPoint { x, y, z, reflectance })
         .collect();
     Ok(ScanRead {
         points,
@@ -149,10 +141,7 @@ mod tests {
         let path = dir.path().join("00001.bin");
         std::fs::write(&path, [0u8; 30]).unwrap();
         let err = read_radar_bin(&path).unwrap_err().to_string();
-        assert!(
-            err.contains("00001.bin") && err.contains("truncated"),
-            "{err}"
-        );
+        assert!(err.contains("00001.bin") && err.contains("truncated"), "{err}");
     }
 
     #[test]
@@ -165,10 +154,7 @@ mod tests {
             z: 3.0,
             reflectance: 0.5,
         };
-        let bad = LidarPoint {
-            x: f32::NAN,
-            ..good
-        };
+        let bad = LidarPoint { x: f32::NAN, ..good };
         let inf = LidarPoint {
             z: f32::INFINITY,
             ..good

@@ -30,23 +30,16 @@ pub fn read_pose(path: &Path) -> Result<Option<FramePoses>> {
         if line.trim().is_empty() {
             continue;
         }
-        let value: Value = serde_json::from_str(line)
-            .map_err(|e| VodError::line(path, i + 1, format!("malformed pose JSON: {e}")))?;
+        let value: Value =
+            serde_json::from_str(line).map_err(|e| VodError::line(path, i + 1, format!("malformed pose JSON: {e}")))?;
         let Value::Object(map) = value else {
-            return Err(VodError::line(
-                path,
-                i + 1,
-                "pose line is not a JSON object",
-            ));
+            return Err(VodError::line(path, i + 1, "pose line is not a JSON object"));
         };
         for (key, matrix) in map {
             let Some(slot) = KEYS.iter().position(|k| *k == key) else {
                 continue;
             };
-            found[slot] = Some(
-                parse_matrix(&matrix)
-                    .map_err(|m| VodError::line(path, i + 1, format!("{key}: {m}")))?,
-            );
+            found[slot] = Some(parse_matrix(&matrix).map_err(|m| VodError::line(path, i + 1, format!("{key}: {m}")))?);
         }
     }
     Ok(found[0].map(|odom| FramePoses {
@@ -114,11 +107,7 @@ pub fn read_clip_poses(layout: &VodLayout, frames: &[FrameId]) -> Result<ClipPos
             Err(e) => return Err(e),
         }
     }
-    let have: Vec<(usize, Transform3)> = read
-        .iter()
-        .enumerate()
-        .filter_map(|(i, p)| p.map(|p| (i, p)))
-        .collect();
+    let have: Vec<(usize, Transform3)> = read.iter().enumerate().filter_map(|(i, p)| p.map(|p| (i, p))).collect();
     if have.is_empty() && !frames.is_empty() {
         return Err(VodError::format(
             &layout.pose(frames[0]),
@@ -138,8 +127,7 @@ pub fn read_clip_poses(layout: &VodLayout, frames: &[FrameId]) -> Result<ClipPos
                 filled_from.push(None);
             }
             None => {
-                let Some(&(j, nearest)) = have.iter().min_by_key(|(j, _)| (j.abs_diff(i), *j < i))
-                else {
+                let Some(&(j, nearest)) = have.iter().min_by_key(|(j, _)| (j.abs_diff(i), *j < i)) else {
                     unreachable!("a clip without poses returned an error above");
                 };
                 tracing::warn!(
@@ -165,8 +153,7 @@ mod tests {
 
     fn pose(x: f64) -> FramePoses {
         FramePoses {
-            odom_from_camera: Transform3::from_parts(rot_z(0.1 * x), Vec3::new(x, 0.0, 0.0))
-                .unwrap(),
+            odom_from_camera: Transform3::from_parts(rot_z(0.1 * x), Vec3::new(x, 0.0, 0.0)).unwrap(),
             map_from_camera: None,
             utm_from_camera: None,
         }
@@ -187,10 +174,7 @@ mod tests {
         write_pose(&layout.pose(13), &pose(13.0)).unwrap();
         write_pose(&layout.pose(14), &pose(14.0)).unwrap();
         let clip = read_clip_poses(&layout, &[10, 11, 12, 13, 14]).unwrap();
-        assert_eq!(
-            clip.filled_from,
-            vec![Some(3), Some(3), Some(3), None, None]
-        );
+        assert_eq!(clip.filled_from, vec![Some(3), Some(3), Some(3), None, None]);
         assert_eq!(clip.odom_from_camera[0], pose(13.0).odom_from_camera);
         assert_eq!(clip.odom_from_camera[4], pose(14.0).odom_from_camera);
     }
@@ -205,10 +189,7 @@ mod tests {
         )
         .unwrap();
         let err = read_pose(&path).unwrap_err().to_string();
-        assert!(
-            err.contains("00007.json:2") && err.contains("malformed"),
-            "{err}"
-        );
+        assert!(err.contains("00007.json:2") && err.contains("malformed"), "{err}");
         std::fs::write(&path, "{\"odomToCamera\": [1,0,0]}\n").unwrap();
         let err = read_pose(&path).unwrap_err().to_string();
         assert!(err.contains("00007.json:1") && err.contains("16"), "{err}");

@@ -20,9 +20,7 @@ fn radar_frame_00549_has_322_points() {
     let (lo, hi) = scan
         .points
         .iter()
-        .fold((f32::MAX, f32::MIN), |(lo, hi), p| {
-            (lo.min(p.v_r), hi.max(p.v_r))
-        });
+        .fold((f32::MAX, f32::MIN), |(lo, hi), p| (lo.min(p.v_r), hi.max(p.v_r)));
     assert!(lo < -3.0 && hi > 18.0, "v_r range {lo}..{hi}");
 }
 
@@ -38,10 +36,7 @@ fn radar_calibration_projects_as_spec_says() {
     for frame in FRAMES {
         let calib = read_calib(&example().radar_calib(frame)).unwrap();
         let px = calib.project(&Vec3::new(10.0, 0.0, 0.0)).unwrap();
-        assert!(
-            (px.u - 950.0).abs() < 0.05 && (px.v - 897.4).abs() < 0.05,
-            "{px:?}"
-        );
+        assert!((px.u - 950.0).abs() < 0.05 && (px.v - 897.4).abs() < 0.05, "{px:?}");
     }
     let shared = testing::shared_dir().join("data/vod-cmflow");
     let radar = read_calib(&shared.join("vod_radar_calib.txt")).unwrap();
@@ -73,10 +68,7 @@ fn every_label_parses_with_its_track_id() {
         let path = example().label(frame);
         let text = std::fs::read_to_string(&path).unwrap();
         let labels = read_labels(&path).unwrap();
-        assert_eq!(
-            labels.len(),
-            text.lines().filter(|l| !l.trim().is_empty()).count()
-        );
+        assert_eq!(labels.len(), text.lines().filter(|l| !l.trim().is_empty()).count());
         for (label, line) in labels.iter().zip(text.lines()) {
             let id: i64 = line.split_whitespace().nth(1).unwrap().parse().unwrap();
             assert_eq!(label.track_id, id);
@@ -110,10 +102,7 @@ fn write_then_read_is_lossless() {
     for frame in FRAMES {
         let radar = read_radar_bin(&src.radar_scan(frame)).unwrap().points;
         write_radar_bin(&dst.radar_scan(frame), &radar).unwrap();
-        assert_eq!(
-            read_radar_bin(&dst.radar_scan(frame)).unwrap().points,
-            radar
-        );
+        assert_eq!(read_radar_bin(&dst.radar_scan(frame)).unwrap().points, radar);
         assert_eq!(
             std::fs::read(dst.radar_scan(frame)).unwrap(),
             std::fs::read(src.radar_scan(frame)).unwrap()
@@ -121,10 +110,7 @@ fn write_then_read_is_lossless() {
 
         let lidar = read_lidar_bin(&src.lidar_scan(frame)).unwrap().points;
         write_lidar_bin(&dst.lidar_scan(frame), &lidar).unwrap();
-        assert_eq!(
-            read_lidar_bin(&dst.lidar_scan(frame)).unwrap().points,
-            lidar
-        );
+        assert_eq!(read_lidar_bin(&dst.lidar_scan(frame)).unwrap().points, lidar);
 
         for (from, to) in [
             (src.radar_calib(frame), dst.radar_calib(frame)),

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
-use cmflow_samples::{PrepareConfig, PrepareOptions, PrepareReport, Progress, prepare};
+use cmflow_samples::{FlowSource, PrepareConfig, PrepareOptions, PrepareReport, Progress, TrackSource, prepare};
 use cmflow_sim::{Preset, SimSummary};
 use cmflow_vod::{ClipSet, Split, write_atomic};
 
@@ -43,22 +43,21 @@ fn simulate_once(args: &Args, sim_dir: &Path) -> anyhow::Result<SimSummary> {
         return Ok(summary);
     }
     let summary = run_simulation(&config, sim_dir)?;
-    write_atomic(
-        &summary_path,
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
-    )?;
+    write_atomic(&summary_path, serde_json::to_string_pretty(&summary)?.as_bytes())?;
     write_atomic(&marker, config.to_toml().as_bytes())?;
     Ok(summary)
 }
 
 fn prepare_store(sim_dir: &Path, store: &Path) -> anyhow::Result<PrepareReport> {
+    let config = PrepareConfig::default();
     let options = PrepareOptions {
         root: sim_dir.to_owned(),
         store: store.to_owned(),
         splits: Split::ALL.to_vec(),
         clips: ClipSet::read(&sim_dir.join(cmflow_sim::SPLIT_FILE))?,
-        tracks: None,
-        config: PrepareConfig::default(),
+        tracks: Some(TrackSource::Detector(config.detector.clone())),
+        flow: Some(FlowSource::Estimate(config.optical_flow.clone())),
+        config,
     };
     let bar = std::sync::OnceLock::new();
     let result = prepare(&options, &|event| match event {
@@ -108,6 +107,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         writeln!(md, "{s}")?;
     }
     writeln!(md, "```\n")?;
+    if let Some(q) = &report.quality {
+        writeln!(
+            md,
+            "## Cross-modal supervision on the train split\n\nPseudo labels from the recorded poses (S^v), \
+             cmflow's LiDAR detector + tracker (S^l, S^fg, F^fg) and optical flow, scored against the \
+             simulator's annotations.\n\n{q}"
+        )?;
+    }
     for (clip, frame, files) in &shown {
         writeln!(md, "## Test clip {clip}, frame {frame:05}\n")?;
         writeln!(
@@ -132,21 +139,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     writeln!(
         md,
-        "Not yet in the demo: cross-modal pseudo labels, training CMFlow and RaFlow, evaluation \
-         against ICP. They join as the network and evaluation land."
+        "Not yet in the demo: training CMFlow and RaFlow, and evaluation against ICP. They join as \
+         the network and evaluation land."
     )?;
     let report_path = args.out.join("report.md");
     write_atomic(&report_path, md.as_bytes())?;
-    for s in &report.summaries {
-        println!("{s}");
-    }
+    super::prepare::print_report(&store, &report);
     println!("report: {}", report_path.display());
     Ok(())
 }
 
 fn relative(base: &Path, path: &Path) -> String {
-    path.strip_prefix(base)
-        .unwrap_or(path)
-        .display()
-        .to_string()
+    path.strip_prefix(base).unwrap_or(path).display().to_string()
 }

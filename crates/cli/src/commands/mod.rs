@@ -1,7 +1,9 @@
 pub mod demo;
 pub mod inspect;
+pub mod optflow;
 pub mod prepare;
 pub mod simulate;
+pub mod track;
 
 use std::path::Path;
 
@@ -10,7 +12,6 @@ use serde::de::DeserializeOwned;
 
 /// Reads a TOML config file into `T` (unknown keys are errors, missing keys take defaults).
 pub fn read_config<T: DeserializeOwned>(path: &Path) -> anyhow::Result<T> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read config {}", path.display()))?;
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read config {}", path.display()))?;
     toml::from_str(&text).with_context(|| format!("invalid config {}", path.display()))
 }

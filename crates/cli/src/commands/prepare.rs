@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use cmflow_samples::{PrepareConfig, PrepareOptions, Progress, prepare};
+use cmflow_samples::{FlowSource, PrepareConfig, PrepareOptions, PrepareReport, Progress, TrackSource, prepare};
 use cmflow_supervision::Compat;
 use cmflow_vod::{ClipSet, Split, builtin_cmflow_clips};
 
@@ -23,8 +23,26 @@ pub struct Args {
     #[arg(long)]
     split_file: Option<PathBuf>,
     /// Precomputed LiDAR tracks for the train split (label_track_pre layout: CLIP/FRAME.txt).
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["detections", "no_lidar"])]
     tracks: Option<PathBuf>,
+    /// External 3D detections for the train split, tracked by cmflow: DIR/CLIP.txt (AB3DMOT
+    /// layout) or DIR/CLIP/FRAME.txt / DIR/FRAME.txt (KITTI lines with a score).
+    /// Default (neither --tracks nor --detections): cmflow's own LiDAR detector.
+    #[arg(long, conflicts_with = "no_lidar")]
+    detections: Option<PathBuf>,
+    /// Keep detections with at least this score (default: keep all).
+    #[arg(long, default_value_t = f64::NEG_INFINITY, allow_negative_numbers = true)]
+    min_score: f64,
+    /// No LiDAR cue for the train split (no foreground labels).
+    #[arg(long)]
+    no_lidar: bool,
+    /// Precomputed optical flow for the train split: DIR/FRAME1.flo or DIR/FRAME1.png (KITTI
+    /// 16-bit), frame 1 → frame 2 (e.g. RAFT output). Default: cmflow's own estimator.
+    #[arg(long, conflicts_with = "no_camera")]
+    flow: Option<PathBuf>,
+    /// No camera cue for the train split (no optical flow).
+    #[arg(long)]
+    no_camera: bool,
     /// Preparation config (TOML; see docs/sample-format.md). Flags override it.
     #[arg(long)]
     config: Option<PathBuf>,
@@ -59,12 +77,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !args.root.is_dir() {
         anyhow::bail!("--root {} is not a folder", args.root.display());
     }
+    let tracks = match (&args.tracks, &args.detections, args.no_lidar) {
+        (_, _, true) => None,
+        (Some(dir), _, _) => Some(TrackSource::Precomputed(dir.clone())),
+        (None, Some(dir), _) => Some(TrackSource::Detections {
+            dir: dir.clone(),
+            min_score: args.min_score,
+        }),
+        (None, None, false) => Some(TrackSource::Detector(config.detector.clone())),
+    };
+    let flow = match (&args.flow, args.no_camera) {
+        (_, true) => None,
+        (Some(dir), _) => Some(FlowSource::Precomputed(dir.clone())),
+        (None, false) => Some(FlowSource::Estimate(config.optical_flow.clone())),
+    };
     let options = PrepareOptions {
         root: args.root.clone(),
         store: args.out.clone(),
         splits: args.splits.clone(),
         clips: clip_set(&args)?,
-        tracks: args.tracks.clone(),
+        tracks,
+        flow,
         config,
     };
     let bar = std::sync::OnceLock::new();
@@ -80,35 +113,48 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let result = prepare(&options, &on_progress);
     logging::clear_progress();
-    let report = result
-        .with_context(|| format!("prepare {} → {}", args.root.display(), args.out.display()))?;
+    let report = result.with_context(|| format!("prepare {} → {}", args.root.display(), args.out.display()))?;
+    print_report(&args.out, &report);
+    Ok(())
+}
+
+/// Prints what a prepare run did: counts, per-split statistics, warnings and the pseudo-label
+/// quality table.
+pub fn print_report(store: &std::path::Path, report: &PrepareReport) {
     println!(
         "{}: {} samples written, {} reused from an earlier run",
-        args.out.display(),
+        store.display(),
         report.written,
         report.reused
     );
     for s in &report.summaries {
         println!("{s}");
     }
-    if report.boxes.duplicate_ids > 0 {
-        println!(
-            "warning: {} boxes share their track id with another box of the same frame; ground truth \
-             needs labels with persistent track ids (VoD's tracking release)",
-            report.boxes.duplicate_ids
-        );
+    for (what, boxes) in [("annotated", &report.boxes), ("tracked", &report.track_boxes)] {
+        if boxes.duplicate_ids > 0 {
+            println!(
+                "warning: {} {what} boxes share their track id with another box of the same frame; box flow \
+                 needs persistent track ids (for annotations: VoD's tracking release)",
+                boxes.duplicate_ids
+            );
+        }
+        if boxes.unmatched > 0 || boxes.gated > 0 {
+            println!(
+                "{what} boxes: {} seen, {} without a match in the next frame, {} over the flow gate",
+                boxes.boxes, boxes.unmatched, boxes.gated
+            );
+        }
     }
-    if report.boxes.unmatched > 0 || report.boxes.gated > 0 {
+    if report.camera_absent > 0 {
         println!(
-            "boxes: {} seen, {} without a match in the next frame, {} over the flow gate",
-            report.boxes.boxes, report.boxes.unmatched, report.boxes.gated
+            "{} train pairs without a camera cue (missing image or flow file)",
+            report.camera_absent
         );
     }
     if report.dropped_non_finite > 0 {
-        println!(
-            "{} radar points dropped for NaN/inf values",
-            report.dropped_non_finite
-        );
+        println!("{} radar points dropped for NaN/inf values", report.dropped_non_finite);
     }
-    Ok(())
+    if let Some(q) = &report.quality {
+        println!("\n{q}");
+    }
 }

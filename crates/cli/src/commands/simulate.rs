@@ -30,11 +30,7 @@ pub struct Args {
 }
 
 /// Resolves the preset and an optional override file.
-pub fn resolve_config(
-    preset: Preset,
-    seed: u64,
-    config: Option<&Path>,
-) -> anyhow::Result<SimConfig> {
+pub fn resolve_config(preset: Preset, seed: u64, config: Option<&Path>) -> anyhow::Result<SimConfig> {
     let base = SimConfig::preset(preset, seed);
     Ok(match config {
         Some(path) => base.merged_with_file(path)?,

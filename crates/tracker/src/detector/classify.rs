@@ -53,24 +53,14 @@ fn size_fit(size: &[f64; 3], prior: &SizePrior) -> f64 {
 /// The best-fitting class whose limits contain `size` (`[length, width, height]`), with
 /// its score: size fit × point support `n / (n + support_half)`, in (0, 1]. `None` means
 /// "unknown": no class fits, so the cluster is skipped.
-pub fn classify(
-    size: &[f64; 3],
-    points: usize,
-    support_half: f64,
-    priors: &[SizePrior],
-) -> Option<(ObjectClass, f64)> {
+pub fn classify(size: &[f64; 3], points: usize, support_half: f64, priors: &[SizePrior]) -> Option<(ObjectClass, f64)> {
     let support = points as f64 / (points as f64 + support_half.max(0.0));
     priors
         .iter()
         .filter(|p| (0..3).all(|k| size[k] >= p.min[k] && size[k] <= p.max[k]))
         .map(|p| (p, size_fit(size, p)))
         .max_by(|a, b| a.1.total_cmp(&b.1))
-        .map(|(p, fit)| {
-            (
-                ObjectClass::from_name(&p.class),
-                (fit * support).clamp(1e-3, 1.0),
-            )
-        })
+        .map(|(p, fit)| (ObjectClass::from_name(&p.class), (fit * support).clamp(1e-3, 1.0)))
 }
 
 #[cfg(test)]

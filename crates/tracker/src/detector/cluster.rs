@@ -6,12 +6,7 @@ use cmflow_geometry::{PointIndex, Vec3};
 /// Groups `points` into clusters whose members are chained by gaps ≤ `tolerance`. Clusters
 /// with fewer than `min_points` or more than `max_points` members are discarded (noise, and
 /// walls or vegetation that are no object). Each cluster lists point indices.
-pub fn euclidean_clusters(
-    points: &[Vec3],
-    tolerance: f64,
-    min_points: usize,
-    max_points: usize,
-) -> Vec<Vec<usize>> {
+pub fn euclidean_clusters(points: &[Vec3], tolerance: f64, min_points: usize, max_points: usize) -> Vec<Vec<usize>> {
     let index = match PointIndex::new(points) {
         Ok(index) => index,
         Err(e) => {

@@ -24,11 +24,7 @@ const MIN_EDGE_DISTANCE: f64 = 0.01;
 fn closeness(points: &[[f64; 2]], theta: f64, scratch: &mut Vec<[f64; 2]>) -> f64 {
     let (s, c) = theta.sin_cos();
     scratch.clear();
-    scratch.extend(
-        points
-            .iter()
-            .map(|p| [p[0] * c + p[1] * s, -p[0] * s + p[1] * c]),
-    );
+    scratch.extend(points.iter().map(|p| [p[0] * c + p[1] * s, -p[0] * s + p[1] * c]));
     let mut lo = [f64::INFINITY; 2];
     let mut hi = [f64::NEG_INFINITY; 2];
     for q in scratch.iter() {
@@ -52,11 +48,7 @@ fn closeness(points: &[[f64; 2]], theta: f64, scratch: &mut Vec<[f64; 2]>) -> f6
         .iter()
         .map(|q| {
             let d = |k: usize| {
-                if use_low[k] {
-                    q[k] - lo[k]
-                } else {
-                    hi[k] - q[k]
-                }
+                if use_low[k] { q[k] - lo[k] } else { hi[k] - q[k] }
             };
             1.0 / d(0).min(d(1)).max(MIN_EDGE_DISTANCE)
         })
@@ -75,10 +67,7 @@ pub fn fit_rectangle(points: &[[f64; 2]], angle_step: f64) -> Option<Rectangle> 
     let mean = points
         .iter()
         .fold([0.0, 0.0], |a, p| [a[0] + p[0] / n, a[1] + p[1] / n]);
-    let local: Vec<[f64; 2]> = points
-        .iter()
-        .map(|p| [p[0] - mean[0], p[1] - mean[1]])
-        .collect();
+    let local: Vec<[f64; 2]> = points.iter().map(|p| [p[0] - mean[0], p[1] - mean[1]]).collect();
     let steps = ((FRAC_PI_2 / angle_step.max(1e-3)).ceil() as usize).max(1);
     let mut scratch = Vec::with_capacity(local.len());
     let mut best = (f64::NEG_INFINITY, 0.0);
@@ -101,10 +90,7 @@ pub fn fit_rectangle(points: &[[f64; 2]], angle_step: f64) -> Option<Rectangle> 
         }
     }
     let mid = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0];
-    let centre = [
-        mean[0] + mid[0] * c - mid[1] * s,
-        mean[1] + mid[0] * s + mid[1] * c,
-    ];
+    let centre = [mean[0] + mid[0] * c - mid[1] * s, mean[1] + mid[0] * s + mid[1] * c];
     let (e0, e1) = (hi[0] - lo[0], hi[1] - lo[1]);
     let (length, width, mut yaw) = if e0 >= e1 {
         (e0, e1, theta)
@@ -128,13 +114,7 @@ mod tests {
     use super::*;
 
     /// Points on the outline of a rectangle, optionally only the two sides facing the origin.
-    pub(crate) fn outline(
-        centre: [f64; 2],
-        yaw: f64,
-        length: f64,
-        width: f64,
-        visible_only: bool,
-    ) -> Vec<[f64; 2]> {
+    pub(crate) fn outline(centre: [f64; 2], yaw: f64, length: f64, width: f64, visible_only: bool) -> Vec<[f64; 2]> {
         let (s, c) = yaw.sin_cos();
         let mut out = Vec::new();
         let steps = 40;
@@ -177,10 +157,7 @@ mod tests {
         for (yaw, visible_only) in [(0.4, false), (-1.2, false), (0.4, true), (1.0, true)] {
             let pts = outline([15.0, 3.0], yaw, 4.2, 1.8, visible_only);
             let r = fit_rectangle(&pts, 1f64.to_radians() / 2.0).unwrap();
-            assert!(
-                angle_error(r.yaw, yaw) < 1.0f64.to_radians(),
-                "{yaw}: {r:?}"
-            );
+            assert!(angle_error(r.yaw, yaw) < 1.0f64.to_radians(), "{yaw}: {r:?}");
             assert!((r.length - 4.2).abs() < 0.15, "{r:?}");
             assert!((r.width - 1.8).abs() < 0.15, "{r:?}");
             assert!(r.yaw > -FRAC_PI_2 && r.yaw <= FRAC_PI_2);

@@ -105,16 +105,9 @@ fn least_squares_plane(points: &[Vec3]) -> Option<GroundPlane> {
         return None;
     }
     let mean = points.iter().sum::<Vec3>() / points.len() as f64;
-    let scatter: Mat3 = points
-        .iter()
-        .map(|p| (p - mean) * (p - mean).transpose())
-        .sum();
+    let scatter: Mat3 = points.iter().map(|p| (p - mean) * (p - mean).transpose()).sum();
     let eigen = scatter.symmetric_eigen();
-    let (k, _) = eigen
-        .eigenvalues
-        .iter()
-        .enumerate()
-        .min_by(|a, b| a.1.total_cmp(b.1))?;
+    let (k, _) = eigen.eigenvalues.iter().enumerate().min_by(|a, b| a.1.total_cmp(b.1))?;
     let mut normal: Vec3 = eigen.eigenvectors.column(k).into_owned();
     if normal.z < 0.0 {
         normal = -normal;
@@ -204,11 +197,7 @@ mod tests {
         }
         let plane = fit_ground(&points, &GroundConfig::default()).unwrap();
         let expected = Vec3::new(-0.02, 0.01, 1.0).normalize();
-        assert!(
-            (plane.normal - expected).norm() < 1e-3,
-            "{:?}",
-            plane.normal
-        );
+        assert!((plane.normal - expected).norm() < 1e-3, "{:?}", plane.normal);
         assert!((plane.z_at(0.0, 0.0) + 1.9).abs() < 0.01);
         assert!((plane.z_at(20.0, 5.0) - (-1.9 + 0.4 - 0.05)).abs() < 0.01);
     }

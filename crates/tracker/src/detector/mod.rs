@@ -150,10 +150,7 @@ fn detect_in(points: &[Vec3], config: &DetectorConfig) -> Vec<LidarObject> {
     clusters
         .par_iter()
         .filter_map(|members| {
-            let bev: Vec<[f64; 2]> = members
-                .iter()
-                .map(|&i| [centroids[i].x, centroids[i].y])
-                .collect();
+            let bev: Vec<[f64; 2]> = members.iter().map(|&i| [centroids[i].x, centroids[i].y]).collect();
             let rect = fit_rectangle(&bev, angle_step)?;
             let top = members
                 .iter()
@@ -165,8 +162,7 @@ fn detect_in(points: &[Vec3], config: &DetectorConfig) -> Vec<LidarObject> {
             let bottom = ground.z_at(rect.centre[0], rect.centre[1]);
             let height = top - bottom;
             let size = [rect.length, rect.width, height];
-            let (class, score) =
-                classify(&size, members.len(), config.support_half, &config.classes)?;
+            let (class, score) = classify(&size, members.len(), config.support_half, &config.classes)?;
             if score < config.min_score {
                 return None;
             }
@@ -197,10 +193,7 @@ fn finite_within(p: &LidarPoint, range: f64) -> Option<Vec3> {
 /// Detects objects in a LiDAR scan, in the LiDAR frame, without any FoV restriction.
 pub fn detect_lidar(points: &[LidarPoint], config: &DetectorConfig) -> Vec<LidarObject> {
     let range = config.max_range + RANGE_SLACK;
-    let pts: Vec<Vec3> = points
-        .par_iter()
-        .filter_map(|p| finite_within(p, range))
-        .collect();
+    let pts: Vec<Vec3> = points.par_iter().filter_map(|p| finite_within(p, range)).collect();
     let mut objects = detect_in(&pts, config);
     sort_objects(&mut objects);
     objects
@@ -208,12 +201,7 @@ pub fn detect_lidar(points: &[LidarPoint], config: &DetectorConfig) -> Vec<Lidar
 
 fn sort_objects(objects: &mut [LidarObject]) {
     // Deterministic output order (clusters are fitted in parallel): by range, then bearing.
-    let key = |o: &LidarObject| {
-        (
-            o.lidar_box.centre.x.hypot(o.lidar_box.centre.y),
-            o.lidar_box.centre.y,
-        )
-    };
+    let key = |o: &LidarObject| (o.lidar_box.centre.x.hypot(o.lidar_box.centre.y), o.lidar_box.centre.y);
     objects.sort_by(|a, b| {
         let (ka, kb) = (key(a), key(b));
         ka.0.total_cmp(&kb.0).then(ka.1.total_cmp(&kb.1))
@@ -224,23 +212,11 @@ fn sort_objects(objects: &mut [LidarObject]) {
 /// the LiDAR calibration (`camera_from_sensor` = LiDAR → camera). With `camera_fov_only`, the
 /// points are pre-filtered to (a margin around) the image and objects whose centre does not
 /// project into it are dropped.
-pub fn detect(
-    points: &[LidarPoint],
-    calib: &Calibration,
-    config: &DetectorConfig,
-) -> Vec<Detection> {
+pub fn detect(points: &[LidarPoint], calib: &Calibration, config: &DetectorConfig) -> Vec<Detection> {
     let range = config.max_range + RANGE_SLACK;
-    let (w, h) = (
-        f64::from(config.image_width),
-        f64::from(config.image_height),
-    );
+    let (w, h) = (f64::from(config.image_width), f64::from(config.image_height));
     let in_image = |p: &Vec3, slack: f64| match calib.project(p) {
-        Some(px) => {
-            px.u >= -slack * w
-                && px.u <= w * (1.0 + slack)
-                && px.v >= -slack * h
-                && px.v <= h * (1.0 + slack)
-        }
+        Some(px) => px.u >= -slack * w && px.u <= w * (1.0 + slack) && px.v >= -slack * h && px.v <= h * (1.0 + slack),
         None => false,
     };
     let pts: Vec<Vec3> = points
@@ -258,9 +234,7 @@ pub fn detect(
         .into_iter()
         .filter_map(|o| {
             // Upright in the LiDAR frame, so sensor_from_lidar_rotation is the identity.
-            let mut camera_box = o
-                .lidar_box
-                .to_camera_label(&camera_from_lidar, &Mat3::identity())?;
+            let mut camera_box = o.lidar_box.to_camera_label(&camera_from_lidar, &Mat3::identity())?;
             camera_box.rotation_y = wrap_angle(camera_box.rotation_y);
             Some(Detection {
                 class: o.class,
@@ -298,8 +272,8 @@ mod tests {
             ),
             r0_rect: Mat3::identity(),
             camera_from_sensor: Transform3::from_row_major_3x4(&[
-                -0.0079802, -0.9998541, 0.0151049, 0.151, 0.118497, -0.0159445, -0.9928264, -0.461,
-                0.9929224, -0.0061331, 0.1186069, -0.915,
+                -0.0079802, -0.9998541, 0.0151049, 0.151, 0.118497, -0.0159445, -0.9928264, -0.461, 0.9929224,
+                -0.0061331, 0.1186069, -0.915,
             ])
             .unwrap(),
         }
@@ -358,17 +332,11 @@ mod tests {
         for (b, class) in &truth {
             let o = found
                 .iter()
-                .find(|o| {
-                    (o.lidar_box.centre.x - b.centre[0]).hypot(o.lidar_box.centre.y - b.centre[1])
-                        < 0.3
-                })
+                .find(|o| (o.lidar_box.centre.x - b.centre[0]).hypot(o.lidar_box.centre.y - b.centre[1]) < 0.3)
                 .unwrap_or_else(|| panic!("no detection near {b:?}: {found:#?}"));
             assert_eq!(&o.class, class);
             let e = o.lidar_box.extent;
-            assert!(
-                (e.x - b.size[0]).abs() < 0.2 && (e.y - b.size[1]).abs() < 0.2,
-                "{o:?}"
-            );
+            assert!((e.x - b.size[0]).abs() < 0.2 && (e.y - b.size[1]).abs() < 0.2, "{o:?}");
             assert!((e.z - b.size[2]).abs() < 0.1, "{o:?}");
             let bottom = -1.9 + 0.01 * b.centre[0];
             assert!((o.lidar_box.centre.z - (bottom + b.size[2] / 2.0)).abs() < 0.1);
@@ -397,10 +365,7 @@ mod tests {
             cmflow_geometry::BoxCentre::BottomCentre,
         );
         assert!((lidar.centre.x - 15.0).abs() < 0.3 && (lidar.centre.y - 2.0).abs() < 0.3);
-        assert!(
-            (lidar.centre.z - (-1.9 + 0.15 + 0.75)).abs() < 0.1,
-            "{lidar:?}"
-        );
+        assert!((lidar.centre.z - (-1.9 + 0.15 + 0.75)).abs() < 0.1, "{lidar:?}");
         // rotation_y = −yaw − π/2 (mod π: the detector does not know front from back).
         assert!(angle_error(car.camera_box.rotation_y, -0.4 - PI / 2.0) < 3f64.to_radians());
         assert!(car.camera_box.rotation_y > -PI && car.camera_box.rotation_y <= PI);

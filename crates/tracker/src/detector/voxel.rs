@@ -28,9 +28,7 @@ pub fn voxel_downsample(points: &[Vec3], voxel: f64) -> Vec<(Vec3, u32)> {
     }
     let mut out: Vec<(VoxelKey, (Vec3, u32))> = cells.into_iter().collect();
     out.sort_unstable_by_key(|(k, _)| *k);
-    out.into_iter()
-        .map(|(_, (sum, n))| (sum / f64::from(n), n))
-        .collect()
+    out.into_iter().map(|(_, (sum, n))| (sum / f64::from(n), n)).collect()
 }
 
 #[cfg(test)]
