@@ -65,3 +65,33 @@ fn errors_are_reported_without_panicking() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("no split manifest"));
 }
+
+#[test]
+fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let run = || cmflow(&["demo", "--preset", "tiny", "--out", out.to_str().unwrap()]);
+    let first = run();
+    let stdout = String::from_utf8_lossy(&first.stdout);
+    assert!(
+        first.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    assert!(stdout.contains("Pseudo-label quality"), "{stdout}");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(
+        report.contains("## Sample store") && report.contains("![BEV](pictures/bev_"),
+        "{report}"
+    );
+    for line in report.lines().filter(|l| l.starts_with("![")) {
+        let file = line.split('(').nth(1).unwrap().trim_end_matches(')');
+        assert!(out.join(file).is_file(), "{file} referenced but missing");
+    }
+    let second = run();
+    let stdout = String::from_utf8_lossy(&second.stdout);
+    assert!(
+        stdout.contains("reusing the simulated log") && stdout.contains("0 samples written"),
+        "{stdout}"
+    );
+}

@@ -28,7 +28,7 @@ pub enum PrepareError {
     Sample(#[from] SampleError),
     #[error("invalid configuration: {0}")]
     Config(String),
-    #[error("LiDAR tracks of clip {clip}: {source}")]
+    #[error("LiDAR tracks of clip {clip}")]
     Lidar {
         clip: String,
         #[source]

@@ -85,18 +85,23 @@ pub fn clip_tracks(
         TrackSource::Detector(config) => {
             let mut all = Vec::with_capacity(frames.len());
             for &frame in frames {
-                let scan = read_lidar_bin(&layout.lidar_scan(frame))?;
-                if scan.points.is_empty() {
+                let path = layout.lidar_scan(frame);
+                let points = match read_lidar_bin(&path) {
+                    Ok(scan) => scan.points,
+                    Err(e) if e.is_missing() => Vec::new(),
+                    Err(e) => return Err(e.into()),
+                };
+                if points.is_empty() {
                     tracing::warn!(
-                        "{}: no LiDAR points; no objects in this frame",
-                        layout.lidar_scan(frame).display()
+                        "{}: no LiDAR points (or no file); no objects in this frame",
+                        path.display()
                     );
                     out.frames_without_lidar += 1;
                     all.push(Vec::new());
                     continue;
                 }
                 let calib = read_calib(&layout.lidar_calib(frame))?;
-                all.push(detect(&scan.points, &calib, config));
+                all.push(detect(&points, &calib, config));
             }
             all
         }

@@ -5,11 +5,10 @@
 
 use std::hint::black_box;
 
-use cmflow_geometry::{Calibration, Mat3, Transform3};
+use cmflow_geometry::Calibration;
 use cmflow_tracker::synthetic::{ScanSettings, SceneBox, SplitMix, detection_sequence, lidar_scene};
 use cmflow_tracker::{DetectorConfig, TrackerConfig, detect, detect_lidar, track_sequence};
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use nalgebra::Matrix3x4;
 
 const FRAMES: usize = 200;
 
@@ -27,28 +26,7 @@ fn tracking(c: &mut Criterion) {
 
 /// The VoD LiDAR calibration (SPEC §7.4).
 fn vod_lidar_calib() -> Calibration {
-    Calibration {
-        p2: Matrix3x4::new(
-            1495.468642,
-            0.0,
-            961.272442,
-            0.0,
-            0.0,
-            1495.468642,
-            624.89592,
-            0.0,
-            0.0,
-            0.0,
-            1.0,
-            0.0,
-        ),
-        r0_rect: Mat3::identity(),
-        camera_from_sensor: Transform3::from_row_major_3x4(&[
-            -0.0079802, -0.9998541, 0.0151049, 0.151, 0.118497, -0.0159445, -0.9928264, -0.461, 0.9929224, -0.0061331,
-            0.1186069, -0.915,
-        ])
-        .expect("constant calibration is valid"),
-    }
+    cmflow_vod::rig::lidar_calibration()
 }
 
 fn detector(c: &mut Criterion) {

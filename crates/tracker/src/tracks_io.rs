@@ -192,26 +192,11 @@ pub fn write_label_track_pre(
 mod tests {
     use super::*;
     use cmflow_geometry::Transform3;
-    use nalgebra::Matrix3x4;
 
     fn vod_calib() -> Calibration {
         Calibration {
-            p2: Matrix3x4::new(
-                1495.468642,
-                0.0,
-                961.272442,
-                0.0,
-                0.0,
-                1495.468642,
-                624.89592,
-                0.0,
-                0.0,
-                0.0,
-                1.0,
-                0.0,
-            ),
-            r0_rect: cmflow_geometry::Mat3::identity(),
             camera_from_sensor: Transform3::identity(),
+            ..cmflow_vod::rig::lidar_calibration()
         }
     }
 

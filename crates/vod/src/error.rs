@@ -3,12 +3,8 @@ use std::path::PathBuf;
 /// A failure to read or write part of a VoD layout; always names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum VodError {
-    #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    #[error("{path}: {error}")]
+    Io { path: PathBuf, error: std::io::Error },
     #[error("{path}: file is missing")]
     Missing { path: PathBuf },
     #[error("{path}: {message}")]
@@ -28,7 +24,7 @@ impl VodError {
         } else {
             Self::Io {
                 path: path.to_owned(),
-                source,
+                error: source,
             }
         }
     }

@@ -51,7 +51,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let flow = estimate_flow(&a, &b, &params).context("optical flow")?;
     let seconds = start.elapsed().as_secs_f64();
     write_flow_any(&args.out, &flow)?;
-    println!("{}: {}×{} flow in {seconds:.2} s", args.out.display(), flow.width, flow.height);
+    println!(
+        "{}: {}×{} flow in {seconds:.2} s",
+        args.out.display(),
+        flow.width,
+        flow.height
+    );
     if let Some(png) = &args.png {
         let rgb = cmflow_viz::flow_to_rgb(&flow.data, flow.width, flow.height, None);
         cmflow_viz::write_png(png, flow.width, flow.height, &rgb)?;

@@ -57,7 +57,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(path) => super::read_config(path)?,
         None => TrackerConfig::default(),
     };
-    let options = ReadOptions { min_score: args.min_score };
+    let options = ReadOptions {
+        min_score: args.min_score,
+    };
     let set = if args.detections.is_dir() {
         read_kitti_detection_dir(&args.detections, &options)?
     } else {
@@ -79,7 +81,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let per_frame: Vec<(FrameId, Vec<_>)> = frames.iter().copied().zip(tracked).collect();
     let name = sequence_name(&args);
     let file = args.out.join(format!("{name}.txt"));
-    write_kitti_tracking(&file, &per_frame, calib.as_ref(), image).with_context(|| format!("writing {}", file.display()))?;
+    write_kitti_tracking(&file, &per_frame, calib.as_ref(), image)
+        .with_context(|| format!("writing {}", file.display()))?;
     write_label_track_pre(&args.out.join(&name), &per_frame, calib.as_ref(), image)?;
     let boxes: usize = per_frame.iter().map(|(_, t)| t.len()).sum();
     let ids: std::collections::BTreeSet<u64> = per_frame.iter().flat_map(|(_, t)| t.iter().map(|b| b.id)).collect();

@@ -249,34 +249,11 @@ pub fn detect(points: &[LidarPoint], calib: &Calibration, config: &DetectorConfi
 mod tests {
     use super::*;
     use crate::synthetic::{ScanSettings, SceneBox, lidar_scene};
-    use cmflow_geometry::Transform3;
-    use nalgebra::Matrix3x4;
     use std::f64::consts::PI;
 
     /// The real VoD LiDAR calibration (SPEC §7.4).
     fn vod_lidar_calib() -> Calibration {
-        Calibration {
-            p2: Matrix3x4::new(
-                1495.468642,
-                0.0,
-                961.272442,
-                0.0,
-                0.0,
-                1495.468642,
-                624.89592,
-                0.0,
-                0.0,
-                0.0,
-                1.0,
-                0.0,
-            ),
-            r0_rect: Mat3::identity(),
-            camera_from_sensor: Transform3::from_row_major_3x4(&[
-                -0.0079802, -0.9998541, 0.0151049, 0.151, 0.118497, -0.0159445, -0.9928264, -0.461, 0.9929224,
-                -0.0061331, 0.1186069, -0.915,
-            ])
-            .unwrap(),
-        }
+        cmflow_vod::rig::lidar_calibration()
     }
 
     fn scene() -> Vec<(SceneBox, ObjectClass)> {
