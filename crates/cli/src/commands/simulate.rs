@@ -15,8 +15,11 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Output folder (the VoD root to give `cmflow prepare --root`).
+    #[arg(long, required_unless_present = "print_config")]
+    out: Option<PathBuf>,
+    /// Print the resolved configuration (every knob with its value) as TOML and exit.
     #[arg(long)]
-    out: PathBuf,
+    print_config: bool,
     /// TOML overriding any knob of the preset (see crates/sim/README.md); the resolved config
     /// is written to OUT/sim_config.toml.
     #[arg(long)]
@@ -48,21 +51,25 @@ pub fn run_simulation(config: &SimConfig, out: &Path) -> anyhow::Result<SimSumma
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let config = resolve_config(args.preset, args.seed, args.config.as_deref())?;
-    let summary = run_simulation(&config, &args.out)?;
+    let Some(out) = args.out.as_deref().filter(|_| !args.print_config) else {
+        print!("{}", config.to_toml());
+        return Ok(());
+    };
+    let summary = run_simulation(&config, out)?;
     if args.stats {
         println!("{summary}");
     } else {
         println!(
             "{}: {} clips, {} frames in {:.1} s (split file {}; `--stats` for radar statistics)",
-            args.out.display(),
+            out.display(),
             summary.clips,
             summary.frames,
             summary.seconds,
-            args.out.join(cmflow_sim::SPLIT_FILE).display()
+            out.join(cmflow_sim::SPLIT_FILE).display()
         );
     }
     if let Some(frame) = args.preview {
-        let files = cmflow_sim::write_preview(&args.out, frame, &args.out.join("preview"))?;
+        let files = cmflow_sim::write_preview(out, frame, &out.join("preview"))?;
         println!("pictures: {}", files.bev.display());
     }
     Ok(())
