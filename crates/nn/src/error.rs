@@ -1,0 +1,27 @@
+//! Errors of the nn crate.
+
+use std::path::PathBuf;
+
+#[derive(Debug, thiserror::Error)]
+pub enum NnError {
+    #[error("bad batch: {0}")]
+    Batch(String),
+    #[error("the store lacks `{field}`, which supervision `{supervision}` needs (sample {sample})")]
+    MissingLabel {
+        field: &'static str,
+        supervision: String,
+        sample: String,
+    },
+    #[error("bad configuration: {0}")]
+    Config(String),
+    #[error("sample store: {0}")]
+    Samples(#[from] cmflow_samples::SampleError),
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Checkpoint { path: PathBuf, message: String },
+    #[error("json: {0}")]
+    Json(#[from] serde_json::Error),
+    #[error("split {0} has no samples")]
+    EmptySplit(String),
+}

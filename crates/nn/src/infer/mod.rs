@@ -1,0 +1,94 @@
+//! Inference on one full-resolution frame pair (any N, M ≥ 1, batch 1), eval-mode batch norm.
+
+use std::path::Path;
+
+use burn::prelude::*;
+
+use crate::batch::pair_input;
+use crate::error::NnError;
+use crate::model::{ForwardOptions, ModelConfig, Network};
+use crate::train::{TrainConfig, checkpoint};
+
+/// One frame pair's prediction.
+#[derive(Clone, Debug)]
+pub struct Prediction {
+    /// `[N, 3]` final flow
+    pub flow: Vec<[f32; 3]>,
+    /// `[N]` static probability (CMFlow, CMFlow(T))
+    pub static_prob: Option<Vec<f32>>,
+    /// `[N]` true = static (took the rigid flow)
+    pub static_mask: Vec<bool>,
+    /// Row-major 4×4 T̂ (frame-1 radar → frame-2 radar)
+    pub radar2_from_radar1: [f32; 16],
+    /// The next GRU state (CMFlow(T)); feed it to the next frame of the clip.
+    pub hidden: Option<Tensor<2>>,
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>, NnError> {
+    t.into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| NnError::Batch(format!("{e:?}")))
+}
+
+/// Runs `net` on one pair. `net` should be in validation mode (`net.valid()` or loaded with
+/// [`load_run`]).
+pub fn infer(
+    net: &Network,
+    cfg: &ModelConfig,
+    pc1: &[[f32; 5]],
+    pc2: &[[f32; 5]],
+    dt: f32,
+    hidden: Option<Tensor<2>>,
+    device: &Device,
+) -> Result<Prediction, NnError> {
+    let x = pair_input(&[pc1], &[pc2], &[dt], &cfg.neighbor_spec(), device)?;
+    let out = net.forward(
+        cfg,
+        &x,
+        &ForwardOptions {
+            hidden,
+            ..Default::default()
+        },
+    );
+    let flow = to_vec(out.flow)?;
+    let mask = out
+        .static_mask
+        .into_data()
+        .try_to_vec::<bool>()
+        .map_err(|e| NnError::Batch(format!("{e:?}")))?;
+    let r = to_vec(out.rotation)?;
+    let t = to_vec(out.translation)?;
+    let mut m = [0.0f32; 16];
+    for i in 0..3 {
+        m[i * 4..i * 4 + 3].copy_from_slice(&r[i * 3..i * 3 + 3]);
+        m[i * 4 + 3] = t[i];
+    }
+    m[15] = 1.0;
+    Ok(Prediction {
+        flow: flow.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        static_prob: out.static_prob.map(to_vec).transpose()?,
+        static_mask: mask,
+        radar2_from_radar1: m,
+        hidden: out.hidden,
+    })
+}
+
+/// Loads a training run's resolved config and checkpoint (`best.safetensors` by default) onto
+/// `device`, in validation mode.
+pub fn load_run(
+    run: &Path,
+    checkpoint_file: Option<&Path>,
+    device: &Device,
+) -> Result<(Network, ModelConfig), NnError> {
+    let cfg_path = run.join("config.json");
+    let text = std::fs::read_to_string(&cfg_path).map_err(|source| NnError::Io {
+        path: cfg_path.clone(),
+        source,
+    })?;
+    let cfg: TrainConfig = serde_json::from_str(&text)?;
+    let mcfg = cfg.model_config();
+    let mut net = mcfg.init(cfg.seed, device);
+    let ck = checkpoint_file.map_or_else(|| run.join("best.safetensors"), Path::to_owned);
+    checkpoint::load(&mut net, &ck)?;
+    Ok((net.valid(), mcfg))
+}

@@ -1,0 +1,313 @@
+//! The losses of SPEC §3, with the `--supervision` switch of the paper's ablations.
+//!
+//! Every term is a `[1]` tensor. Terms whose support is empty (no moving point, no LiDAR-moving
+//! point, no optical-flow point) contribute exactly 0, never NaN (SPEC §11).
+
+pub mod targets;
+
+use burn::prelude::*;
+use burn::tensor::activation::{log_sigmoid, relu};
+use serde::{Deserialize, Serialize};
+
+use crate::model::Output;
+use crate::model::kabsch::transform_points;
+pub use targets::{CameraModel, LossTargets, OptInfo, build_targets};
+
+const NORM_EPS: f32 = 1e-12;
+
+/// Which cross-modal cues supervise training: `none` (RaFlow's self-supervised losses only),
+/// `o`, `o,l`, `o,c`, `o,l,c` (odometer, LiDAR, camera).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Supervision {
+    pub odometer: bool,
+    pub lidar: bool,
+    pub camera: bool,
+}
+
+impl Supervision {
+    pub const NONE: Self = Self {
+        odometer: false,
+        lidar: false,
+        camera: false,
+    };
+    pub const ALL: Self = Self {
+        odometer: true,
+        lidar: true,
+        camera: true,
+    };
+}
+
+impl std::str::FromStr for Supervision {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let s = s.trim();
+        if s == "none" || s.is_empty() {
+            return Ok(Self::NONE);
+        }
+        let mut out = Self::NONE;
+        for part in s.split(',') {
+            match part.trim() {
+                "o" => out.odometer = true,
+                "l" => out.lidar = true,
+                "c" => out.camera = true,
+                other => return Err(format!("unknown supervision cue {other:?} (o, l, c)")),
+            }
+        }
+        if !out.odometer {
+            return Err(format!("supervision {s:?}: l and c need o (none, o, o,l, o,c, o,l,c)"));
+        }
+        Ok(out)
+    }
+}
+
+impl std::fmt::Display for Supervision {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if !self.odometer {
+            return write!(f, "none");
+        }
+        write!(f, "o")?;
+        if self.lidar {
+            write!(f, ",l")?;
+        }
+        if self.camera {
+            write!(f, ",c")?;
+        }
+        Ok(())
+    }
+}
+
+/// Loss weights (SPEC §3.7).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LossWeights {
+    pub chamfer: f32,
+    pub smooth: f32,
+    pub radial: f32,
+    pub ego: f32,
+    pub seg: f32,
+    pub opt: f32,
+    pub mot: f32,
+}
+
+impl Default for LossWeights {
+    fn default() -> Self {
+        Self {
+            chamfer: 1.0,
+            smooth: 1.0,
+            radial: 1.0,
+            ego: 1.0,
+            seg: 1.0,
+            opt: 0.1,
+            mot: 1.0,
+        }
+    }
+}
+
+/// The loss terms of one batch; `None` where the supervision does not use the term.
+#[derive(Clone, Debug)]
+pub struct LossTerms {
+    pub total: Tensor<1>,
+    pub chamfer: Tensor<1>,
+    pub smooth: Tensor<1>,
+    pub radial: Tensor<1>,
+    pub ego: Option<Tensor<1>>,
+    pub seg: Option<Tensor<1>>,
+    pub opt: Option<Tensor<1>>,
+    pub mot: Option<Tensor<1>>,
+}
+
+/// Scalar values of [`LossTerms`] (for logs).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct LossValues {
+    pub total: f32,
+    pub chamfer: f32,
+    pub smooth: f32,
+    pub radial: f32,
+    pub ego: Option<f32>,
+    pub seg: Option<f32>,
+    pub opt: Option<f32>,
+    pub mot: Option<f32>,
+}
+
+fn scalar(t: &Tensor<1>) -> f32 {
+    t.clone().into_scalar::<f32>()
+}
+
+impl LossTerms {
+    pub fn values(&self) -> LossValues {
+        LossValues {
+            total: scalar(&self.total),
+            chamfer: scalar(&self.chamfer),
+            smooth: scalar(&self.smooth),
+            radial: scalar(&self.radial),
+            ego: self.ego.as_ref().map(scalar),
+            seg: self.seg.as_ref().map(scalar),
+            opt: self.opt.as_ref().map(scalar),
+            mot: self.mot.as_ref().map(scalar),
+        }
+    }
+}
+
+/// `sqrt(Σ_last x² + ε)`: `[.., 3]` → `[..]` without the rank change (keeps the dim).
+fn norm_last<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    (x.square().sum_dim(D - 1) + NORM_EPS).sqrt()
+}
+
+/// `Σ (x · w) / max(Σ w, 1)`, the masked mean of SPEC §3.4 / §3.5.
+fn masked_mean(x: Tensor<2>, w: Tensor<2>) -> Tensor<1> {
+    let num = (x * w.clone()).sum();
+    let den = w.sum().clamp_min(1.0);
+    num / den
+}
+
+/// Soft Chamfer L_sc (SPEC §3.1). `warped`: `[B, N, 3]`, `pos2`: `[B, M, 3]`, masks `[B, N]`,
+/// `[B, M]` (density inliers of the unwarped clouds).
+pub fn chamfer(warped: Tensor<3>, pos2: Tensor<3>, mask1: Tensor<2>, mask2: Tensor<2>) -> Tensor<1> {
+    let [b, n, _] = warped.dims();
+    let [_, m, _] = pos2.dims();
+    let d = (warped.unsqueeze_dim::<4>(2) - pos2.unsqueeze_dim::<4>(1))
+        .square()
+        .sum_dim(3)
+        .reshape([b, n, m]); // [B, N, M] squared distances
+    let d1 = d.clone().min_dim(2).reshape([b, n]); // [B, N]
+    let d2 = d.min_dim(1).reshape([b, m]); // [B, M]
+    (relu(d1 - 0.01) * mask1).mean() + (relu(d2 - 0.01) * mask2).mean()
+}
+
+/// Spatial smoothness L_ss (SPEC §3.1). `flow`: `[B, N, 3]`; `idx`: `[B·N·k]` global rows;
+/// `weights`: `[B·N, k]` (N · softmax, computed on the host).
+pub fn smoothness(flow: Tensor<3>, idx: Tensor<1, Int>, weights: Tensor<2>) -> Tensor<1> {
+    let [b, n, _] = flow.dims();
+    let [_, k] = weights.dims();
+    let f = flow.reshape([b * n, 3]); // [B·N, 3]
+    let diff = f.clone().select(0, idx).reshape([b * n, k, 3]) - f.reshape([b * n, 1, 3]); // [B·N, k, 3]
+    let dist = norm_last(diff).reshape([b * n, k]); // [B·N, k]
+    (dist * weights).sum_dim(1).mean()
+}
+
+/// Radial displacement L_rd (SPEC §3.1). `target`: `[B, N]` = v_r · Δt; `unit1`: `[B, N, 3]`.
+pub fn radial(flow: Tensor<3>, unit1: Tensor<3>, target: Tensor<2>) -> Tensor<1> {
+    let [b, n, _] = flow.dims();
+    let proj = (flow * unit1).sum_dim(2).reshape([b, n]); // [B, N]
+    (target - proj).abs().mean()
+}
+
+/// Ego-motion loss L_ego (SPEC §3.2). `target`: `[B, N, 3]` = T·p with the odometry T.
+pub fn ego(rotation: Tensor<3>, translation: Tensor<2>, pos1: Tensor<3>, target: Tensor<3>) -> Tensor<1> {
+    norm_last(transform_points(rotation, translation, pos1) - target).mean()
+}
+
+/// Class-balanced BCE L_seg (SPEC §3.3) on static logits `[B, N]` against the pseudo static
+/// label `[B, N]` (1 = static). Logs are clamped at −100 like PyTorch's BCELoss; an empty class
+/// contributes 0.
+pub fn segmentation(logit: Tensor<2>, static_label: Tensor<2>) -> Tensor<1> {
+    let moving = static_label.clone().neg() + 1.0;
+    let nll_static = log_sigmoid(logit.clone()).clamp_min(-100.0).neg(); // −log ŝ
+    let nll_moving = log_sigmoid(logit.neg()).clamp_min(-100.0).neg(); // −log(1 − ŝ)
+    (masked_mean(nll_moving, moving) + masked_mean(nll_static, static_label)) * 0.5
+}
+
+/// LiDAR flow loss L_mot (SPEC §3.4). `lidar_moving`: `[B, N]` (1 = S^l moving); `fg_flow`:
+/// `[B, N, 3]`.
+pub fn lidar_flow(flow: Tensor<3>, fg_flow: Tensor<3>, lidar_moving: Tensor<2>) -> Tensor<1> {
+    let [b, n, _] = flow.dims();
+    masked_mean(norm_last(fg_flow - flow).reshape([b, n]), lidar_moving)
+}
+
+/// Optical-flow loss L_opt (SPEC §3.5). `rays`: `[B, N, 3]` unit rays of the flow end pixels
+/// in camera coordinates; `weight`: `[B, N]` = (1 − S̄)·valid; `cam_r`: `[3, 3]`, `cam_t`:
+/// `[3]` the camera_from_radar transform.
+pub fn optical(
+    pos1: Tensor<3>,
+    flow: Tensor<3>,
+    rays: Tensor<3>,
+    weight: Tensor<2>,
+    cam_r: Tensor<2>,
+    cam_t: Tensor<1>,
+) -> Tensor<1> {
+    let [b, n, _] = pos1.dims();
+    let q = (pos1 + flow).matmul(cam_r.transpose().unsqueeze_dim::<3>(0)) + cam_t.reshape([1, 1, 3]); // [B, N, 3]
+    let c = |t: &Tensor<3>, i: usize| t.clone().slice([0..b, 0..n, i..i + 1]); // [B, N, 1]
+    let (rx, ry, rz) = (c(&rays, 0), c(&rays, 1), c(&rays, 2));
+    let (qx, qy, qz) = (c(&q, 0), c(&q, 1), c(&q, 2));
+    let cross = Tensor::cat(
+        vec![
+            ry.clone() * qz.clone() - rz.clone() * qy.clone(),
+            rz * qx.clone() - rx.clone() * qz,
+            rx * qy - ry * qx,
+        ],
+        2,
+    ); // [B, N, 3]
+    let d = norm_last(cross).reshape([b, n]); // [B, N]
+    masked_mean(relu(d - 0.25), weight)
+}
+
+/// The total loss of SPEC §3.7 for the chosen supervision.
+pub fn total_loss(
+    out: &Output,
+    pos1: &Tensor<3>,
+    pos2: &Tensor<3>,
+    targets: &LossTargets,
+    weights: &LossWeights,
+) -> LossTerms {
+    let warped = pos1.clone() + out.flow.clone();
+    let l_sc = chamfer(
+        warped,
+        pos2.clone(),
+        targets.chamfer_mask1.clone(),
+        targets.chamfer_mask2.clone(),
+    );
+    let l_ss = smoothness(
+        out.flow.clone(),
+        targets.smooth_idx.clone(),
+        targets.smooth_weights.clone(),
+    );
+    let l_rd = radial(out.flow.clone(), targets.unit1.clone(), targets.radial_target.clone());
+    let mut total = l_sc.clone() * weights.chamfer + l_ss.clone() * weights.smooth + l_rd.clone() * weights.radial;
+    let ego_term = targets
+        .ego_target
+        .as_ref()
+        .map(|t| ego(out.rotation.clone(), out.translation.clone(), pos1.clone(), t.clone()));
+    if let Some(t) = &ego_term {
+        total = total + t.clone() * weights.ego;
+    }
+    let seg_term = match (&out.static_logit, &targets.static_label) {
+        (Some(logit), Some(label)) => Some(segmentation(logit.clone(), label.clone())),
+        _ => None,
+    };
+    if let Some(t) = &seg_term {
+        total = total + t.clone() * weights.seg;
+    }
+    let mot_term = match (&targets.lidar_moving, &targets.fg_flow) {
+        (Some(mv), Some(ff)) => Some(lidar_flow(out.flow.clone(), ff.clone(), mv.clone())),
+        _ => None,
+    };
+    if let Some(t) = &mot_term {
+        total = total + t.clone() * weights.mot;
+    }
+    let opt_term = targets.optical.as_ref().map(|o| {
+        optical(
+            pos1.clone(),
+            out.flow.clone(),
+            o.rays.clone(),
+            o.weight.clone(),
+            o.cam_r.clone(),
+            o.cam_t.clone(),
+        )
+    });
+    if let Some(t) = &opt_term {
+        total = total + t.clone() * weights.opt;
+    }
+    LossTerms {
+        total,
+        chamfer: l_sc,
+        smooth: l_ss,
+        radial: l_rd,
+        ego: ego_term,
+        seg: seg_term,
+        opt: opt_term,
+        mot: mot_term,
+    }
+}
+
+#[cfg(test)]
+mod tests;

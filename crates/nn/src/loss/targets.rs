@@ -1,0 +1,307 @@
+//! Host-side loss targets of one (resampled) batch: density masks and smoothness weights
+//! (positions only), the pseudo motion labels of SPEC §3.6 (computed here, on the resampled
+//! points, as the official training loop does), ego targets, LiDAR box flow and optical rays.
+
+use burn::prelude::*;
+use cmflow_geometry::{Transform3, Vec3};
+use cmflow_samples::Sample;
+use cmflow_supervision::{Compat, MotionLabelParams, motion_labels};
+use serde::{Deserialize, Serialize};
+
+use super::Supervision;
+use crate::batch::{tensor2, tensor3, unit, xyz};
+use crate::error::NnError;
+use crate::neighbors::knn;
+
+/// Smoothness neighbours (SPEC §3.1: 9 nearest, self dropped).
+pub const SMOOTH_K: usize = 8;
+
+/// The optical-flow cue of one sample (aligned with its pc1): pixel m_i, flow w_i (du, dv),
+/// validity. The sample store's keys are `radar_uv`, `opt_flow`, `opt_valid`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct OptInfo {
+    pub uv: Vec<[f32; 2]>,
+    pub flow: Vec<[f32; 2]>,
+    pub valid: Vec<u8>,
+}
+
+/// Pinhole intrinsics and the radar → camera transform used by L_opt (VoD values by default).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CameraModel {
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// Row-major 4×4 `camera_from_radar`.
+    pub camera_from_radar: [f64; 16],
+}
+
+impl Default for CameraModel {
+    fn default() -> Self {
+        Self {
+            fx: 1495.468642,
+            fy: 1495.468642,
+            cx: 961.272442,
+            cy: 624.89592,
+            camera_from_radar: [
+                -0.013857,
+                -0.9997468,
+                0.01772762,
+                0.05283124, //
+                0.10934269,
+                -0.01913807,
+                -0.99381983,
+                0.98100483, //
+                0.99390751,
+                -0.01183297,
+                0.1095802,
+                1.44445002, //
+                0.0,
+                0.0,
+                0.0,
+                1.0,
+            ],
+        }
+    }
+}
+
+/// L_opt's tensors.
+#[derive(Clone, Debug)]
+pub struct OpticalTargets {
+    /// `[B, N, 3]` unit rays through the flow end pixels, camera frame
+    pub rays: Tensor<3>,
+    /// `[B, N]` (1 − S̄) · valid
+    pub weight: Tensor<2>,
+    /// `[3, 3]`, `[3]`
+    pub cam_r: Tensor<2>,
+    pub cam_t: Tensor<1>,
+}
+
+/// Everything the losses need besides the network output.
+#[derive(Clone, Debug)]
+pub struct LossTargets {
+    /// `[B, N]`, `[B, M]` soft-Chamfer density inliers
+    pub chamfer_mask1: Tensor<2>,
+    pub chamfer_mask2: Tensor<2>,
+    /// `[B·N·8]` global rows and `[B·N, 8]` weights of L_ss
+    pub smooth_idx: Tensor<1, Int>,
+    pub smooth_weights: Tensor<2>,
+    /// `[B, N, 3]` line of sight, `[B, N]` v_r·Δt
+    pub unit1: Tensor<3>,
+    pub radial_target: Tensor<2>,
+    /// `[B, N, 3]` T·p (odometer)
+    pub ego_target: Option<Tensor<3>>,
+    /// `[B, N]` pseudo static label S̄ (1 = static): S^v, fused with S^l when LiDAR is used
+    pub static_label: Option<Tensor<2>>,
+    /// `[B, N]` S^l (1 = moving) and `[B, N, 3]` box flow
+    pub lidar_moving: Option<Tensor<2>>,
+    pub fg_flow: Option<Tensor<3>>,
+    pub optical: Option<OpticalTargets>,
+    /// Host copy of S̄ (for logs and tests)
+    pub static_label_host: Option<Vec<Vec<f32>>>,
+}
+
+/// Soft-Chamfer density inliers of SPEC §3.1 on the unwarped clouds: `[N]` and `[M]`.
+pub fn density_masks(p1: &[[f32; 3]], p2: &[[f32; 3]]) -> (Vec<f32>, Vec<f32>) {
+    let d2 = |a: &[f32; 3], b: &[f32; 3]| {
+        let v = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) as f64
+    };
+    let dens = |q: &[f32; 3], set: &[[f32; 3]]| {
+        set.iter().map(|p| (-d2(q, p) / 2.0).exp()).sum::<f64>() / set.len().max(1) as f64 / 2.5
+    };
+    let m1 = p1.iter().map(|q| f32::from(dens(q, p2) > 0.005)).collect();
+    let m2 = p2.iter().map(|q| f32::from(dens(q, p1) > 0.005)).collect();
+    (m1, m2)
+}
+
+/// Smoothness neighbours and weights of one cloud (SPEC §3.1): the 9 nearest points sorted by
+/// distance with the point itself dropped (the last one when it is not among them), weights
+/// `N · softmax_{all i,k}(exp(−d²/0.5))`. Returns local `[N·8]` indices and `[N·8]` weights.
+pub fn smooth_neighbors(p: &[[f32; 3]]) -> (Vec<u32>, Vec<f32>) {
+    let n = p.len();
+    let nn = knn(p, p, SMOOTH_K + 1);
+    let mut idx = Vec::with_capacity(n * SMOOTH_K);
+    let mut e = Vec::with_capacity(n * SMOOTH_K);
+    for i in 0..n {
+        let mut row: Vec<u32> = nn[i * (SMOOTH_K + 1)..(i + 1) * (SMOOTH_K + 1)].to_vec();
+        match row.iter().position(|&j| j as usize == i) {
+            Some(pos) => {
+                row.remove(pos);
+            }
+            None => {
+                row.pop();
+            }
+        }
+        for j in row {
+            let a = p[i];
+            let b = p[j as usize];
+            let d2 = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)) as f64;
+            idx.push(j);
+            e.push((-d2 / 0.5).exp().exp());
+        }
+    }
+    let total: f64 = e.iter().sum();
+    let w = e.iter().map(|v| (n as f64 * v / total) as f32).collect();
+    (idx, w)
+}
+
+fn vec3(p: &[f32; 5]) -> Vec3 {
+    Vec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+}
+
+/// Builds the loss targets of a batch of resampled samples (all pc1 of length N, pc2 of M).
+/// `opt` holds each sample's optical-flow cue where the store has one.
+#[allow(clippy::too_many_arguments)]
+pub fn build_targets(
+    samples: &[Sample],
+    opt: &[Option<OptInfo>],
+    supervision: Supervision,
+    compat: Compat,
+    camera: &CameraModel,
+    params: &MotionLabelParams,
+    device: &Device,
+) -> Result<LossTargets, NnError> {
+    let b = samples.len();
+    let mut m1s = Vec::with_capacity(b);
+    let mut m2s = Vec::with_capacity(b);
+    let mut sidx = Vec::new();
+    let mut sw = Vec::new();
+    let mut units = Vec::with_capacity(b);
+    let mut radial = Vec::with_capacity(b);
+    let mut ego_t = Vec::with_capacity(b);
+    let mut stat = Vec::with_capacity(b);
+    let mut lmov = Vec::with_capacity(b);
+    let mut ffl = Vec::with_capacity(b);
+    let mut rays = Vec::with_capacity(b);
+    let mut opt_w = Vec::with_capacity(b);
+    let mut any_opt = false;
+    for (s_i, s) in samples.iter().enumerate() {
+        let p1 = xyz(&s.pc1);
+        let p2 = xyz(&s.pc2);
+        let n = p1.len();
+        let (m1, m2) = density_masks(&p1, &p2);
+        m1s.push(m1);
+        m2s.push(m2);
+        let (idx, w) = smooth_neighbors(&p1);
+        sidx.extend(idx.into_iter().map(|j| (j as usize + s_i * n) as i64));
+        sw.extend(w);
+        let dt = match compat {
+            Compat::Official => 0.1,
+            Compat::Fixed => s.info.dt as f32,
+        };
+        units.push(p1.iter().map(|&p| unit(p)).collect::<Vec<_>>());
+        radial.push(s.pc1.iter().map(|p| p[4] * dt).collect::<Vec<_>>());
+        if !supervision.odometer {
+            continue;
+        }
+        let t_vals: Vec<f64> = s.radar2_from_radar1.iter().map(|&v| v as f64).collect();
+        let t = Transform3::from_row_major(&t_vals)
+            .map_err(|e| NnError::Batch(format!("{}: bad radar2_from_radar1: {e}", s.info.id)))?;
+        let pts: Vec<Vec3> = s.pc1.iter().map(vec3).collect();
+        ego_t.push(
+            pts.iter()
+                .map(|p| {
+                    let q = t.apply(p);
+                    [q.x as f32, q.y as f32, q.z as f32]
+                })
+                .collect::<Vec<_>>(),
+        );
+        let v_r: Vec<f64> = s.pc1.iter().map(|p| p[4] as f64).collect();
+        let (fg, bf): (Vec<bool>, Vec<Vec3>) = if supervision.lidar {
+            let missing = |field| NnError::MissingLabel {
+                field,
+                supervision: supervision.to_string(),
+                sample: s.info.id.clone(),
+            };
+            let mask = s.fg_mask.as_ref().ok_or_else(|| missing("fg_mask"))?;
+            let flow = s.fg_flow.as_ref().ok_or_else(|| missing("fg_flow"))?;
+            (
+                mask.iter().map(|&m| m != 0).collect(),
+                flow.iter()
+                    .map(|f| Vec3::new(f[0] as f64, f[1] as f64, f[2] as f64))
+                    .collect(),
+            )
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        let labels = motion_labels(&pts, &v_r, &t, s.info.dt.max(1e-6), &fg, &bf, params);
+        let label = if supervision.lidar {
+            &labels.fused_static
+        } else {
+            &labels.radial_static
+        };
+        let label: Vec<f32> = label.iter().map(|&v| f32::from(v)).collect();
+        if supervision.lidar {
+            lmov.push(labels.lidar_moving.iter().map(|&v| f32::from(v)).collect::<Vec<_>>());
+            ffl.push(
+                s.fg_flow
+                    .as_ref()
+                    .map(|v| v.to_vec())
+                    .unwrap_or_else(|| vec![[0.0; 3]; n]),
+            );
+        }
+        if supervision.camera {
+            let cue = opt
+                .get(s_i)
+                .and_then(Option::as_ref)
+                .filter(|o| o.uv.len() == n && o.flow.len() == n && o.valid.len() == n);
+            let mut r = vec![[0.0f32; 3]; n];
+            let mut w = vec![0.0f32; n];
+            if let Some(o) = cue {
+                any_opt = true;
+                for i in 0..n {
+                    let (du, dv) = match compat {
+                        // The official loss adds the stored (dv, du) as if it were (du, dv).
+                        Compat::Official => (o.flow[i][1], o.flow[i][0]),
+                        Compat::Fixed => (o.flow[i][0], o.flow[i][1]),
+                    };
+                    let eu = (o.uv[i][0] + du) as f64;
+                    let ev = (o.uv[i][1] + dv) as f64;
+                    let ray = [(eu - camera.cx) / camera.fx, (ev - camera.cy) / camera.fy, 1.0];
+                    let len = (ray[0] * ray[0] + ray[1] * ray[1] + 1.0).sqrt();
+                    r[i] = ray.map(|v| (v / len) as f32);
+                    w[i] = f32::from(o.valid[i] != 0) * (1.0 - label[i]);
+                }
+            }
+            rays.push(r);
+            opt_w.push(w);
+        }
+        stat.push(label);
+    }
+    let n = samples.first().map_or(0, |s| s.pc1.len());
+    let optical = if supervision.camera && any_opt {
+        let c = &camera.camera_from_radar;
+        let r: Vec<f32> = [c[0], c[1], c[2], c[4], c[5], c[6], c[8], c[9], c[10]]
+            .iter()
+            .map(|&v| v as f32)
+            .collect();
+        let t: Vec<f32> = [c[3], c[7], c[11]].iter().map(|&v| v as f32).collect();
+        Some(OpticalTargets {
+            rays: tensor3(&rays, device),
+            weight: tensor2(&opt_w, device),
+            cam_r: Tensor::from_data(TensorData::new(r, [3, 3]), device),
+            cam_t: Tensor::from_data(TensorData::new(t, [3]), device),
+        })
+    } else {
+        if supervision.camera {
+            tracing::debug!("no optical-flow cue in this batch: L_opt skipped");
+        }
+        None
+    };
+    let odo = supervision.odometer;
+    Ok(LossTargets {
+        chamfer_mask1: tensor2(&m1s, device),
+        chamfer_mask2: tensor2(&m2s, device),
+        smooth_idx: Tensor::from_data(TensorData::new(sidx, [b * n * SMOOTH_K]), device),
+        smooth_weights: Tensor::from_data(TensorData::new(sw, [b * n, SMOOTH_K]), device),
+        unit1: tensor3(&units, device),
+        radial_target: tensor2(&radial, device),
+        ego_target: odo.then(|| tensor3(&ego_t, device)),
+        static_label: odo.then(|| tensor2(&stat, device)),
+        lidar_moving: supervision.lidar.then(|| tensor2(&lmov, device)),
+        fg_flow: supervision.lidar.then(|| tensor3(&ffl, device)),
+        optical,
+        static_label_host: odo.then_some(stat),
+    })
+}

@@ -1,0 +1,163 @@
+use super::*;
+use crate::batch::{tensor2, tensor3};
+
+fn dev() -> Device {
+    Device::flex()
+}
+
+fn v(t: Tensor<1>) -> f32 {
+    t.into_scalar::<f32>()
+}
+
+fn close(a: f32, b: f32) {
+    assert!((a - b).abs() < 1e-5, "{a} vs {b}");
+}
+
+#[test]
+fn chamfer_hand_computed() {
+    let d = dev();
+    let w = tensor3(&[vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]], &d);
+    let p2 = tensor3(&[vec![[0.0, 0.0, 0.5], [3.0, 0.0, 0.0]]], &d);
+    // d1 = [0.25, 1.25], d2 = [0.25, 4]; relu(d − 0.01) means: 0.74 + 2.115.
+    close(
+        v(chamfer(
+            w.clone(),
+            p2.clone(),
+            tensor2(&[vec![1.0, 1.0]], &d),
+            tensor2(&[vec![1.0, 1.0]], &d),
+        )),
+        2.855,
+    );
+    // Masked-out entries count as zeros in the mean.
+    close(
+        v(chamfer(
+            w,
+            p2,
+            tensor2(&[vec![1.0, 0.0]], &d),
+            tensor2(&[vec![1.0, 1.0]], &d),
+        )),
+        0.12 + 2.115,
+    );
+}
+
+#[test]
+fn density_masks_hand_computed() {
+    // One point far from everything: density exp(−100/2)/2.5 ≈ 0 → outlier.
+    let (m1, m2) = targets::density_masks(&[[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]], &[[0.0, 0.0, 1.0]]);
+    assert_eq!(m1, vec![1.0, 0.0]);
+    // dens21 = (e^{−0.5} + e^{−50.5}) / 2 / 2.5 ≈ 0.121 > 0.005.
+    assert_eq!(m2, vec![1.0]);
+}
+
+#[test]
+fn smoothness_hand_computed() {
+    let d = dev();
+    let flow = tensor3(&[vec![[0.0, 0.0, 0.0], [3.0, 4.0, 0.0]]], &d);
+    let idx = Tensor::<1, Int>::from_data(TensorData::new(vec![1i64, 0], [2]), &d);
+    let w = Tensor::<2>::from_data(TensorData::new(vec![2.0f32, 0.5], [2, 1]), &d);
+    // (2·5 + 0.5·5) / 2
+    close(v(smoothness(flow, idx, w)), 6.25);
+}
+
+#[test]
+fn smooth_neighbors_drop_self_and_weights_sum_to_n() {
+    let pts: Vec<[f32; 3]> = (0..12).map(|i| [i as f32 * 0.3, (i % 3) as f32, 0.0]).collect();
+    let (idx, w) = targets::smooth_neighbors(&pts);
+    assert_eq!(idx.len(), 12 * targets::SMOOTH_K);
+    for i in 0..12 {
+        assert!(!idx[i * 8..(i + 1) * 8].contains(&(i as u32)));
+    }
+    let total: f32 = w.iter().sum();
+    assert!((total - 12.0).abs() < 1e-4);
+    // Relative weights are exp(exp(−d²/α)): between 1 and e.
+    let (lo, hi) = w.iter().fold((f32::MAX, 0.0f32), |(a, b), &x| (a.min(x), b.max(x)));
+    assert!(hi / lo <= std::f32::consts::E + 1e-4);
+}
+
+#[test]
+fn radial_hand_computed() {
+    let d = dev();
+    let flow = tensor3(&[vec![[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]], &d);
+    let unit = tensor3(&[vec![[1.0, 0.0, 0.0], [0.6, 0.8, 0.0]]], &d);
+    let target = tensor2(&[vec![0.5, 0.0]], &d);
+    close(v(radial(flow, unit, target)), 0.65);
+}
+
+#[test]
+fn ego_hand_computed() {
+    let d = dev();
+    let r = Tensor::<3>::from_data(
+        TensorData::new(vec![1.0f32, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], [1, 3, 3]),
+        &d,
+    );
+    let t = tensor2(&[vec![1.0, 0.0, 0.0]], &d);
+    let p = tensor3(&[vec![[1.0, 2.0, 3.0], [0.0, 0.0, 0.0]]], &d);
+    let target = tensor3(&[vec![[1.0, 3.0, 3.0], [0.0, 1.0, 0.0]]], &d);
+    close(v(ego(r, t, p, target)), 2f32.sqrt());
+}
+
+#[test]
+fn segmentation_hand_computed_and_guarded() {
+    let d = dev();
+    let logit = tensor2(&[vec![0.0, 3f32.ln()]], &d);
+    // moving: −ln(1 − σ(0)) = ln 2; static: −ln σ(ln 3) = −ln 0.75.
+    let expect = 0.5 * (2f32.ln() - 0.75f32.ln());
+    close(v(segmentation(logit.clone(), tensor2(&[vec![0.0, 1.0]], &d))), expect);
+    // No moving point: that class contributes 0, not NaN.
+    close(
+        v(segmentation(logit, tensor2(&[vec![1.0, 1.0]], &d))),
+        0.5 * 0.5 * (2f32.ln() - 0.75f32.ln()),
+    );
+    // Saturated logits: logs clamp at −100 like BCELoss.
+    let extreme = tensor2(&[vec![500.0, -500.0]], &d);
+    close(v(segmentation(extreme, tensor2(&[vec![0.0, 1.0]], &d))), 100.0);
+}
+
+#[test]
+fn lidar_and_optical_hand_computed_and_empty() {
+    let d = dev();
+    let flow = tensor3(&[vec![[0.0; 3], [0.0; 3]]], &d);
+    let fg = tensor3(&[vec![[1.0, 0.0, 0.0], [5.0, 5.0, 5.0]]], &d);
+    close(
+        v(lidar_flow(flow.clone(), fg.clone(), tensor2(&[vec![1.0, 0.0]], &d))),
+        1.0,
+    );
+    close(v(lidar_flow(flow.clone(), fg, tensor2(&[vec![0.0, 0.0]], &d))), 0.0);
+    // Ray along the optical axis, point (3, 4, 10): distance 5, dead zone 0.25.
+    let pos = tensor3(&[vec![[3.0, 4.0, 10.0], [0.0, 0.0, 5.0]]], &d);
+    let rays = tensor3(&[vec![[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]]], &d);
+    let eye = Tensor::<2>::eye(3, &d);
+    let zero = Tensor::<1>::zeros([3], &d);
+    close(
+        v(optical(
+            pos.clone(),
+            flow.clone(),
+            rays.clone(),
+            tensor2(&[vec![1.0, 1.0]], &d),
+            eye.clone(),
+            zero.clone(),
+        )),
+        4.75 / 2.0,
+    );
+    close(
+        v(optical(pos, flow, rays, tensor2(&[vec![0.0, 0.0]], &d), eye, zero)),
+        0.0,
+    );
+}
+
+#[test]
+fn supervision_switch_parses_the_ablation_rows() {
+    for (s, o, l, c) in [
+        ("none", false, false, false),
+        ("o", true, false, false),
+        ("o,l", true, true, false),
+        ("o,c", true, false, true),
+        ("o,l,c", true, true, true),
+    ] {
+        let sup: Supervision = s.parse().unwrap();
+        assert_eq!((sup.odometer, sup.lidar, sup.camera), (o, l, c));
+        assert_eq!(sup.to_string(), s);
+    }
+    assert!("l".parse::<Supervision>().is_err());
+    assert!("o,x".parse::<Supervision>().is_err());
+}

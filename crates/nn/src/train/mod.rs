@@ -1,0 +1,529 @@
+//! Training (SPEC §4): Adam (lr 1e-3, weight decay 1e-4) with lr × 0.9 per epoch, seeded
+//! resampling to 256 points, seeded initialisation, validation RNE every epoch on a fixed seeded
+//! subset (SPEC §11), best-on-val checkpoint (safetensors) with the resolved config and a
+//! metrics log beside it.
+//!
+//! The loop is our own rather than burn-train's `Learner`: CMFlow(T) takes one optimiser step per
+//! frame of a mini-clip with the detached GRU state carried between steps (SPEC §2.5), and the
+//! pseudo labels are recomputed on every resampled batch; both are awkward to express as a
+//! `TrainStep` over a `DataLoader` of independent items.
+
+pub mod checkpoint;
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::{Flag, ModuleMapper, Param};
+use burn::optim::{AdamConfig, GradientsParams, decay::WeightDecayConfig};
+use burn::prelude::*;
+use cmflow_samples::{ManifestEntry, Sample, SampleStore, resample_sample, sample_rng};
+use cmflow_supervision::{Compat, MotionLabelParams};
+use cmflow_vod::Split;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::batch::{pair_input, xyz};
+use crate::error::NnError;
+use crate::loss::{CameraModel, LossValues, LossWeights, OptInfo, Supervision, build_targets, total_loss};
+use crate::metrics::{FlowMetrics, MetricsMean, frame_metrics};
+use crate::model::{ForwardOptions, ModelConfig, ModelKind, Network, SizePreset};
+
+/// Which device trains.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeviceChoice {
+    #[default]
+    Cpu,
+    /// burn's wgpu backend (needs the `gpu` feature).
+    Gpu,
+}
+
+impl DeviceChoice {
+    /// The plain (inference) device.
+    pub fn device(self) -> Result<Device, NnError> {
+        match self {
+            DeviceChoice::Cpu => Ok(Device::flex()),
+            #[cfg(feature = "gpu")]
+            DeviceChoice::Gpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
+            #[cfg(not(feature = "gpu"))]
+            DeviceChoice::Gpu => Err(NnError::Config("built without the `gpu` feature".into())),
+        }
+    }
+}
+
+/// Everything a training run depends on; written to `config.json` beside the checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TrainConfig {
+    pub model: ModelKind,
+    pub size: SizePreset,
+    pub supervision: Supervision,
+    pub compat: Compat,
+    pub epochs: usize,
+    pub batch_size: usize,
+    pub val_batch_size: usize,
+    /// Points per cloud after resampling (train and validation).
+    pub points: usize,
+    pub lr: f64,
+    pub lr_decay: f64,
+    pub weight_decay: f32,
+    pub seed: u64,
+    /// Use at most this many training samples (the first ones of the manifest).
+    pub max_train_samples: Option<usize>,
+    /// Validate on a fixed seeded subset of this many val samples (all when None).
+    pub max_val_samples: Option<usize>,
+    /// CMFlow(T) mini-clip length (SPEC §2.5).
+    pub clip_len: usize,
+    pub loss_weights: LossWeights,
+    pub camera: CameraModel,
+    /// Train the unfactorised (direct) formulation (same function; for comparisons).
+    pub direct: bool,
+    pub device: DeviceChoice,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            model: ModelKind::Cmflow,
+            size: SizePreset::Paper,
+            supervision: Supervision::ALL,
+            compat: Compat::Fixed,
+            epochs: 60,
+            batch_size: 16,
+            val_batch_size: 8,
+            points: 256,
+            lr: 1e-3,
+            lr_decay: 0.9,
+            weight_decay: 1e-4,
+            seed: 1234,
+            max_train_samples: None,
+            max_val_samples: None,
+            clip_len: 5,
+            loss_weights: LossWeights::default(),
+            camera: CameraModel::default(),
+            direct: false,
+            device: DeviceChoice::Cpu,
+        }
+    }
+}
+
+impl TrainConfig {
+    pub fn model_config(&self) -> ModelConfig {
+        let mut m = ModelConfig::new(self.model, self.size);
+        m.raflow_official_centroid = self.compat == Compat::Official;
+        m
+    }
+
+    fn validate(&self) -> Result<(), NnError> {
+        if self.batch_size == 0 || self.val_batch_size == 0 || self.points == 0 || self.clip_len == 0 {
+            return Err(NnError::Config("batch sizes, points and clip_len must be ≥ 1".into()));
+        }
+        if self.model == ModelKind::Raflow && self.supervision != Supervision::NONE {
+            return Err(NnError::Config(format!(
+                "RaFlow trains self-supervised only (supervision none, got {})",
+                self.supervision
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// One epoch of the metrics log (`metrics.jsonl`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochLog {
+    pub epoch: usize,
+    pub lr: f64,
+    pub steps: usize,
+    /// Mean of the per-step loss values.
+    pub train: LossValues,
+    pub val: Option<FlowMetrics>,
+    pub best: bool,
+    pub seconds: f64,
+}
+
+/// Progress events for a progress bar.
+#[derive(Clone, Debug)]
+pub enum TrainProgress {
+    EpochStart {
+        epoch: usize,
+        steps: usize,
+    },
+    Step {
+        epoch: usize,
+        step: usize,
+        loss: LossValues,
+    },
+    EpochEnd(EpochLog),
+}
+
+/// What a run produced.
+#[derive(Clone, Debug)]
+pub struct TrainReport {
+    pub epochs: Vec<EpochLog>,
+    pub best_epoch: Option<usize>,
+    pub best_val_rne: Option<f64>,
+    /// `best.safetensors` (or the last epoch's weights when there is no validation split).
+    pub checkpoint: PathBuf,
+}
+
+/// Sets every batch-norm layer's training flag (SPEC §9 item 3, `compat = "official"`: eval-mode
+/// batch norm after the first epoch).
+struct BatchNormTraining(bool);
+
+impl ModuleMapper for BatchNormTraining {
+    fn map_flag(&mut self, flag: Param<Flag>) -> Param<Flag> {
+        flag.with_value(self.0)
+    }
+}
+
+/// The optical-flow cue of a sample (keys `radar_uv`, `opt_flow`, `opt_valid`), when it has one.
+fn opt_info(sample: &Sample) -> Option<OptInfo> {
+    Some(OptInfo {
+        uv: sample.radar_uv.clone()?,
+        flow: sample.opt_flow.clone()?,
+        valid: sample.opt_valid.clone()?,
+    })
+}
+
+fn load_split(store: &SampleStore, split: Split, limit: Option<usize>) -> Result<Vec<Sample>, NnError> {
+    let manifest = match store.read_manifest(split) {
+        Ok(m) => m,
+        Err(e) if split != Split::Train => {
+            tracing::warn!("no {split:?} split: {e}");
+            return Ok(Vec::new());
+        }
+        Err(e) => return Err(e.into()),
+    };
+    let mut entries: Vec<&ManifestEntry> = manifest.samples.iter().collect();
+    if let Some(n) = limit {
+        entries.truncate(n);
+    }
+    entries
+        .into_iter()
+        .map(|e| store.load(split, e).map_err(NnError::from))
+        .collect()
+}
+
+/// The fixed, seeded validation subset of a store, resampled to `cfg.points` (the same every
+/// epoch and every call; SPEC §11 item 4).
+pub fn validation_set(cfg: &TrainConfig, store: &Path) -> Result<Vec<Sample>, NnError> {
+    validation_samples(cfg, &SampleStore::new(store))
+}
+
+fn validation_samples(cfg: &TrainConfig, store: &SampleStore) -> Result<Vec<Sample>, NnError> {
+    let mut val_set = load_split(store, Split::Val, None)?;
+    val_set.retain(|s| s.gt_flow.is_some());
+    if let Some(n) = cfg.max_val_samples
+        && n < val_set.len()
+    {
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5EED_0A11);
+        let mut idx: Vec<usize> = (0..val_set.len()).collect();
+        idx.shuffle(&mut rng);
+        idx.truncate(n);
+        idx.sort_unstable();
+        val_set = idx.into_iter().map(|i| val_set[i].clone()).collect();
+    }
+    // The fixed, seeded validation resampling (the same every epoch).
+    let val_set: Vec<Sample> = val_set
+        .iter()
+        .enumerate()
+        .map(|(i, s)| resample_sample(s, cfg.points, &mut sample_rng(cfg.seed ^ 0x0A11_DA7E, 0, i as u64)))
+        .collect();
+    Ok(val_set)
+}
+
+/// Trains a model on `store`, writing `config.json`, `metrics.jsonl`, `best.safetensors` and
+/// `last.safetensors` into `out`.
+pub fn train(
+    cfg: &TrainConfig,
+    store: &Path,
+    out: &Path,
+    progress: &(dyn Fn(TrainProgress) + Sync),
+) -> Result<TrainReport, NnError> {
+    cfg.validate()?;
+    std::fs::create_dir_all(out).map_err(|source| NnError::Io {
+        path: out.to_owned(),
+        source,
+    })?;
+    checkpoint::write_json(&out.join("config.json"), cfg)?;
+    let store = SampleStore::new(store);
+    let train_set = load_split(&store, Split::Train, cfg.max_train_samples)?;
+    if train_set.is_empty() {
+        return Err(NnError::EmptySplit("train".into()));
+    }
+    let val_set = validation_samples(cfg, &store)?;
+    tracing::info!(
+        train = train_set.len(),
+        val = val_set.len(),
+        model = ?cfg.model,
+        supervision = %cfg.supervision,
+        "training"
+    );
+
+    let base = cfg.device.device()?;
+    let ad = base.clone().autodiff();
+    let mcfg = cfg.model_config();
+    let mut net = mcfg.init(cfg.seed, &ad);
+    let mut optim = AdamConfig::new()
+        .with_epsilon(1e-8)
+        .with_weight_decay(Some(WeightDecayConfig::new(cfg.weight_decay)))
+        .init();
+    let params = MotionLabelParams::default();
+    let log_path = out.join("metrics.jsonl");
+    let _ = std::fs::remove_file(&log_path);
+    let best_path = out.join("best.safetensors");
+    let mut best: Option<(usize, f64)> = None;
+    let mut logs = Vec::new();
+    let mut lr = cfg.lr;
+
+    for epoch in 0..cfg.epochs {
+        let t0 = Instant::now();
+        if cfg.compat == Compat::Official {
+            net = net.map(&mut BatchNormTraining(epoch == 0));
+        }
+        let batches = epoch_batches(cfg, &train_set, epoch as u64);
+        let steps_planned = batches.len()
+            * if cfg.model == ModelKind::CmflowT {
+                cfg.clip_len
+            } else {
+                1
+            };
+        progress(TrainProgress::EpochStart {
+            epoch,
+            steps: steps_planned,
+        });
+        let mut sum = LossValues::default();
+        let mut steps = 0usize;
+        for batch in &batches {
+            // batch: per frame of the (mini-)clip, the sample indices of the batch.
+            let mut hidden: Option<Tensor<2>> = None;
+            for frame in batch {
+                let samples: Vec<Sample> = frame
+                    .iter()
+                    .map(|&i| {
+                        resample_sample(
+                            &train_set[i],
+                            cfg.points,
+                            &mut sample_rng(cfg.seed, epoch as u64, i as u64),
+                        )
+                    })
+                    .collect();
+                let r1: Vec<&[[f32; 5]]> = samples.iter().map(|s| s.pc1.as_slice()).collect();
+                let r2: Vec<&[[f32; 5]]> = samples.iter().map(|s| s.pc2.as_slice()).collect();
+                let dts: Vec<f32> = samples.iter().map(|s| interval(s, cfg.compat)).collect();
+                let x = pair_input(&r1, &r2, &dts, &mcfg.neighbor_spec(), &ad)?;
+                let opts: Vec<Option<OptInfo>> = samples.iter().map(opt_info).collect();
+                let targets = build_targets(&samples, &opts, cfg.supervision, cfg.compat, &cfg.camera, &params, &ad)?;
+                let fwd = ForwardOptions {
+                    static_label: targets.static_label.clone(),
+                    hidden: hidden.take(),
+                    direct: cfg.direct,
+                };
+                let output = net.forward(&mcfg, &x, &fwd);
+                hidden = output.hidden.clone().map(Tensor::detach);
+                let terms = total_loss(&output, &x.pos1, &x.pos2, &targets, &cfg.loss_weights);
+                let values = terms.values();
+                if !values.total.is_finite() {
+                    return Err(NnError::Config(format!(
+                        "non-finite loss at epoch {epoch}, step {steps}: {values:?}"
+                    )));
+                }
+                let grads = terms.total.backward();
+                let grads = GradientsParams::from_grads(grads, &net);
+                net = optim.step(lr, net, grads);
+                accumulate(&mut sum, &values);
+                steps += 1;
+                progress(TrainProgress::Step {
+                    epoch,
+                    step: steps,
+                    loss: values,
+                });
+            }
+        }
+        let train_mean = scale(&sum, steps);
+        let val = if val_set.is_empty() {
+            None
+        } else {
+            Some(validate(&net, &mcfg, cfg, &val_set, &base)?)
+        };
+        let is_best = match (val, best) {
+            (Some(v), Some((_, b))) => v.rne <= b,
+            (Some(_), None) => true,
+            (None, _) => true,
+        };
+        if is_best {
+            best = Some((epoch, val.map_or(f64::NAN, |v| v.rne)));
+            checkpoint::save(&net, &best_path)?;
+        }
+        checkpoint::save(&net, &out.join("last.safetensors"))?;
+        let log = EpochLog {
+            epoch,
+            lr,
+            steps,
+            train: train_mean,
+            val,
+            best: is_best,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        checkpoint::append_jsonl(&log_path, &log)?;
+        tracing::info!(epoch, loss = log.train.total, val_rne = ?val.map(|v| v.rne), "epoch done");
+        progress(TrainProgress::EpochEnd(log.clone()));
+        logs.push(log);
+        lr *= cfg.lr_decay;
+    }
+    Ok(TrainReport {
+        epochs: logs,
+        best_epoch: best.map(|b| b.0),
+        best_val_rne: best.map(|b| b.1).filter(|v| v.is_finite()),
+        checkpoint: best_path,
+    })
+}
+
+fn interval(s: &Sample, compat: Compat) -> f32 {
+    match compat {
+        Compat::Official => 0.1,
+        Compat::Fixed => s.info.dt as f32,
+    }
+}
+
+/// The batches of one epoch. Each batch is a list of frames; each frame a list of sample
+/// indices (one frame per batch for CMFlow/RaFlow; `clip_len` frames of consecutive samples
+/// for CMFlow(T)). Shuffled with the epoch's seed; the last incomplete batch is dropped unless
+/// it is the only one.
+fn epoch_batches(cfg: &TrainConfig, set: &[Sample], epoch: u64) -> Vec<Vec<Vec<usize>>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_add(epoch.wrapping_mul(0x9E37_79B9)));
+    let units: Vec<Vec<usize>> = if cfg.model == ModelKind::CmflowT {
+        // Non-overlapping mini-clips of consecutive samples within a clip.
+        let mut order: Vec<usize> = (0..set.len()).collect();
+        order.sort_by(|&a, &b| (&set[a].info.clip, set[a].info.frame1).cmp(&(&set[b].info.clip, set[b].info.frame1)));
+        let mut clips: Vec<Vec<usize>> = Vec::new();
+        let mut start = 0;
+        while start < order.len() {
+            let clip = &set[order[start]].info.clip;
+            let end = order[start..]
+                .iter()
+                .position(|&i| &set[i].info.clip != clip)
+                .map_or(order.len(), |p| start + p);
+            for chunk in order[start..end].chunks_exact(cfg.clip_len) {
+                clips.push(chunk.to_vec());
+            }
+            start = end;
+        }
+        clips
+    } else {
+        (0..set.len()).map(|i| vec![i]).collect()
+    };
+    let mut units = units;
+    units.shuffle(&mut rng);
+    let bs = cfg.batch_size;
+    let groups: Vec<Vec<Vec<usize>>> = if units.len() < bs {
+        vec![units]
+    } else {
+        units.chunks_exact(bs).map(<[Vec<usize>]>::to_vec).collect()
+    };
+    // Transpose each group (units × frames) into frames × units.
+    groups
+        .into_iter()
+        .filter(|g| !g.is_empty())
+        .map(|g| {
+            let frames = g[0].len();
+            (0..frames).map(|f| g.iter().map(|u| u[f]).collect()).collect()
+        })
+        .collect()
+}
+
+/// Validation metrics of `net` (eval mode) on resampled val samples. CMFlow(T) runs the frames
+/// in order at batch 1 with the hidden state reset at clip starts and every `clip_len` frames.
+pub fn validate(
+    net: &Network,
+    mcfg: &ModelConfig,
+    cfg: &TrainConfig,
+    val: &[Sample],
+    device: &Device,
+) -> Result<FlowMetrics, NnError> {
+    let model = net.valid();
+    let mut mean = MetricsMean::default();
+    let bs = if mcfg.kind == ModelKind::CmflowT {
+        1
+    } else {
+        cfg.val_batch_size
+    };
+    let mut hidden: Option<Tensor<2>> = None;
+    let mut in_clip = 0usize;
+    for (c, chunk) in val.chunks(bs).enumerate() {
+        let r1: Vec<&[[f32; 5]]> = chunk.iter().map(|s| s.pc1.as_slice()).collect();
+        let r2: Vec<&[[f32; 5]]> = chunk.iter().map(|s| s.pc2.as_slice()).collect();
+        let dts: Vec<f32> = chunk.iter().map(|s| interval(s, cfg.compat)).collect();
+        let x = pair_input(&r1, &r2, &dts, &mcfg.neighbor_spec(), device)?;
+        if mcfg.kind == ModelKind::CmflowT {
+            let new_clip = c == 0 || val[c - 1].info.clip != chunk[0].info.clip;
+            if new_clip || in_clip == cfg.clip_len {
+                hidden = None;
+                in_clip = 0;
+            }
+            in_clip += 1;
+        }
+        let out = model.forward(
+            mcfg,
+            &x,
+            &ForwardOptions {
+                hidden: hidden.take(),
+                ..Default::default()
+            },
+        );
+        hidden = out.hidden.clone();
+        let n = chunk[0].pc1.len();
+        let flow = out
+            .flow
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| NnError::Batch(format!("{e:?}")))?;
+        for (b, s) in chunk.iter().enumerate() {
+            let pred: Vec<[f32; 3]> = (0..n)
+                .map(|i| {
+                    [
+                        flow[(b * n + i) * 3],
+                        flow[(b * n + i) * 3 + 1],
+                        flow[(b * n + i) * 3 + 2],
+                    ]
+                })
+                .collect();
+            if let Some(gt) = &s.gt_flow {
+                mean.add(frame_metrics(&xyz(&s.pc1), &pred, gt));
+            }
+        }
+    }
+    Ok(mean.mean())
+}
+
+fn accumulate(sum: &mut LossValues, v: &LossValues) {
+    let add = |a: &mut Option<f32>, b: Option<f32>| {
+        if let Some(b) = b {
+            *a = Some(a.unwrap_or(0.0) + b);
+        }
+    };
+    sum.total += v.total;
+    sum.chamfer += v.chamfer;
+    sum.smooth += v.smooth;
+    sum.radial += v.radial;
+    add(&mut sum.ego, v.ego);
+    add(&mut sum.seg, v.seg);
+    add(&mut sum.opt, v.opt);
+    add(&mut sum.mot, v.mot);
+}
+
+fn scale(sum: &LossValues, n: usize) -> LossValues {
+    let k = 1.0 / n.max(1) as f32;
+    LossValues {
+        total: sum.total * k,
+        chamfer: sum.chamfer * k,
+        smooth: sum.smooth * k,
+        radial: sum.radial * k,
+        ego: sum.ego.map(|v| v * k),
+        seg: sum.seg.map(|v| v * k),
+        opt: sum.opt.map(|v| v * k),
+        mot: sum.mot.map(|v| v * k),
+    }
+}
