@@ -30,6 +30,8 @@ enum Command {
     Prepare(commands::prepare::Args),
     /// Print the statistics of a sample store.
     Inspect(commands::inspect::Args),
+    /// Train CMFlow, CMFlow(T) or RaFlow on a sample store (best-on-val checkpoint).
+    Train(commands::train::Args),
     /// Track 3D detections of one sequence (AB3DMOT-class tracker); KITTI tracking output.
     Track(commands::track::Args),
     /// Dense optical flow between two images (pure-Rust DIS + variational refinement).
@@ -49,6 +51,7 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(args) => commands::simulate::run(args),
         Command::Prepare(args) => commands::prepare::run(args),
         Command::Inspect(args) => commands::inspect::run(args),
+        Command::Train(args) => commands::train::run(args),
         Command::Track(args) => commands::track::run(args),
         Command::Optflow(args) => commands::optflow::run(args),
     };

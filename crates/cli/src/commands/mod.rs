@@ -4,6 +4,7 @@ pub mod optflow;
 pub mod prepare;
 pub mod simulate;
 pub mod track;
+pub mod train;
 
 use std::path::Path;
 

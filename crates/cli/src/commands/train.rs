@@ -1,0 +1,106 @@
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use cmflow_nn::loss::Supervision;
+use cmflow_nn::train::{TrainConfig, TrainProgress, train};
+use cmflow_nn::{ModelKind, SizePreset};
+
+use crate::logging;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Sample store made by `cmflow prepare` (train split; val split for model selection).
+    #[arg(long)]
+    store: PathBuf,
+    /// Run folder: best.safetensors, last.safetensors, config.json, metrics.jsonl.
+    #[arg(long)]
+    out: PathBuf,
+    /// Training config (TOML, keys of `TrainConfig`); the flags below override it.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// cmflow, cmflow-t or raflow.
+    #[arg(long)]
+    model: Option<ModelKind>,
+    /// paper (SPEC's channel widths) or small.
+    #[arg(long)]
+    size: Option<SizePreset>,
+    /// Loss terms: none (RaFlow's self-supervised losses), o, o,l, o,c or o,l,c.
+    #[arg(long)]
+    supervision: Option<Supervision>,
+    #[arg(long)]
+    epochs: Option<usize>,
+    #[arg(long)]
+    batch_size: Option<usize>,
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut cfg: TrainConfig = match &args.config {
+        Some(path) => super::read_config(path)?,
+        None => TrainConfig::default(),
+    };
+    if let Some(m) = args.model {
+        cfg.model = m;
+    }
+    if let Some(s) = args.size {
+        cfg.size = s;
+    }
+    if let Some(s) = args.supervision {
+        cfg.supervision = s;
+    }
+    if let Some(e) = args.epochs {
+        cfg.epochs = e;
+    }
+    if let Some(b) = args.batch_size {
+        cfg.batch_size = b;
+    }
+    if let Some(s) = args.seed {
+        cfg.seed = s;
+    }
+    let bar = std::sync::Mutex::new(None::<indicatif::ProgressBar>);
+    let on_progress = |event: TrainProgress| {
+        let Ok(mut bar) = bar.lock() else { return };
+        match event {
+            TrainProgress::EpochStart { epoch, steps } => {
+                *bar = Some(logging::progress_bar(steps as u64, &format!("epoch {epoch}")));
+            }
+            TrainProgress::Step { loss, .. } => {
+                if let Some(b) = bar.as_ref() {
+                    b.inc(1);
+                    b.set_message(format!("loss {:.4}", loss.total));
+                }
+            }
+            TrainProgress::EpochEnd(log) => {
+                logging::clear_progress();
+                *bar = None;
+                let val = log.val.map_or("no validation".into(), |v| {
+                    format!(
+                        "val EPE {:.4} m, AccS {:.3}, AccR {:.3}, RNE {:.4} m",
+                        v.epe, v.acc_s, v.acc_r, v.rne
+                    )
+                });
+                println!(
+                    "epoch {:>3}  lr {:.2e}  train loss {:.4}  {val}{}  ({:.1} s)",
+                    log.epoch,
+                    log.lr,
+                    log.train.total,
+                    if log.best { "  best" } else { "" },
+                    log.seconds
+                );
+            }
+        }
+    };
+    let report = train(&cfg, &args.store, &args.out, &on_progress);
+    logging::clear_progress();
+    let report = report.with_context(|| format!("train on {}", args.store.display()))?;
+    match (report.best_epoch, report.best_val_rne) {
+        (Some(epoch), Some(rne)) => println!(
+            "best checkpoint {} (epoch {epoch}, val RNE {rne:.4} m)",
+            report.checkpoint.display()
+        ),
+        _ => println!("checkpoint {} (no validation split)", report.checkpoint.display()),
+    }
+    Ok(())
+}
