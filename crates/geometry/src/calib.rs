@@ -77,53 +77,32 @@ impl Calibration {
 mod tests {
     use super::*;
 
-    /// The real VoD radar calibration (SPEC §7.4).
-    pub(crate) fn vod_radar() -> Calibration {
+    /// A camera looking along the sensor's x axis (x forward, y left, z up): 1000 px focal
+    /// length, principal point (960, 600). The real VoD calibration is tested in `cmflow-vod`.
+    fn forward_camera() -> Calibration {
         Calibration {
-            p2: Matrix3x4::new(
-                1495.468642,
-                0.0,
-                961.272442,
-                0.0,
-                0.0,
-                1495.468642,
-                624.89592,
-                0.0,
-                0.0,
-                0.0,
-                1.0,
-                0.0,
-            ),
+            p2: Matrix3x4::new(1000.0, 0.0, 960.0, 0.0, 0.0, 1000.0, 600.0, 0.0, 0.0, 0.0, 1.0, 0.0),
             r0_rect: Mat3::identity(),
-            camera_from_sensor: Transform3::from_row_major_3x4(&[
-                -0.013857,
-                -0.9997468,
-                0.01772762,
-                0.05283124,
-                0.10934269,
-                -0.01913807,
-                -0.99381983,
-                0.98100483,
-                0.99390751,
-                -0.01183297,
-                0.1095802,
-                1.44445002,
-            ])
+            camera_from_sensor: Transform3::from_parts(
+                Mat3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0),
+                Vec3::new(0.0, 0.5, 0.0),
+            )
             .unwrap(),
         }
     }
 
     #[test]
-    fn radar_point_projects_as_spec_says() {
-        let px = vod_radar().project(&Vec3::new(10.0, 0.0, 0.0)).unwrap();
-        assert!((px.u - 950.0).abs() < 0.1, "u = {}", px.u);
-        assert!((px.v - 897.4).abs() < 0.1, "v = {}", px.v);
+    fn projection_follows_the_pinhole_model() {
+        // Camera coordinates of (10, 1, 2): x = −1, y = −2 + 0.5, z = 10.
+        let px = forward_camera().project(&Vec3::new(10.0, 1.0, 2.0)).unwrap();
+        assert!((px.u - (960.0 - 100.0)).abs() < 1e-9, "u = {}", px.u);
+        assert!((px.v - (600.0 - 150.0)).abs() < 1e-9, "v = {}", px.v);
         assert!(px.in_image_rounded(1936, 1216));
     }
 
     #[test]
     fn behind_camera_is_none() {
-        assert!(vod_radar().project(&Vec3::new(-10.0, 0.0, 0.0)).is_none());
+        assert!(forward_camera().project(&Vec3::new(-10.0, 0.0, 0.0)).is_none());
     }
 
     #[test]
