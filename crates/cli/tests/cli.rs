@@ -94,4 +94,35 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
         stdout.contains("reusing the simulated log") && stdout.contains("0 samples written"),
         "{stdout}"
     );
+
+    // The store trains with every cue (odometer, LiDAR, camera).
+    let run_dir = dir.path().join("run");
+    let store = out.join("store");
+    let trained = cmflow(&[
+        "train",
+        "--store",
+        store.to_str().unwrap(),
+        "--out",
+        run_dir.to_str().unwrap(),
+        "--size",
+        "small",
+        "--epochs",
+        "1",
+        "--supervision",
+        "o,l,c",
+    ]);
+    let stdout = String::from_utf8_lossy(&trained.stdout);
+    assert!(
+        trained.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&trained.stderr)
+    );
+    assert!(stdout.contains("epoch   0") && stdout.contains("val RNE"), "{stdout}");
+    assert!(run_dir.join("best.safetensors").is_file() && run_dir.join("config.json").is_file());
+    // The optical-flow loss projects with the store's own camera: the tiny preset's image is
+    // scaled by 1/8, and so is its focal length.
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run_dir.join("config.json")).unwrap()).unwrap();
+    let fx = config["camera"]["fx"].as_f64().unwrap();
+    assert!((fx - 1495.468642 / 8.0).abs() < 1.0, "fx = {fx}");
 }
