@@ -174,19 +174,24 @@ impl BilinearTap {
     }
 }
 
-/// Loads an image file (any format the `image` crate decodes here: PNG, JPEG) as grayscale
-/// on the 0–255 scale (16-bit files keep their precision).
-pub fn load_gray(path: &Path) -> Result<GrayF32> {
+/// Decodes an image file of any format the `image` crate reads here, errors naming the file.
+pub(crate) fn decode_image(path: &Path) -> Result<image::DynamicImage> {
     let image_error = |source| FlowError::Image {
         path: path.to_owned(),
         source,
     };
-    let decoded = image::ImageReader::open(path)
+    image::ImageReader::open(path)
         .map_err(|e| image_error(image::ImageError::IoError(e)))?
         .with_guessed_format()
         .map_err(|e| image_error(image::ImageError::IoError(e)))?
         .decode()
-        .map_err(image_error)?;
+        .map_err(image_error)
+}
+
+/// Loads an image file (any format the `image` crate decodes here: PNG, JPEG) as grayscale
+/// on the 0–255 scale (16-bit files keep their precision).
+pub fn load_gray(path: &Path) -> Result<GrayF32> {
+    let decoded = decode_image(path)?;
     let luma = decoded.to_luma32f();
     let (w, h) = (luma.width() as usize, luma.height() as usize);
     let data: Vec<f32> = luma.into_raw().into_iter().map(|v| v * 255.0).collect();

@@ -15,16 +15,7 @@ const SCALE: f32 = 64.0;
 
 /// Reads a KITTI flow PNG. Invalid pixels (`B = 0`) get NaN flow and `valid = false`.
 pub fn read_kitti_png(path: &Path) -> Result<MaskedFlow> {
-    let image_error = |source| FlowError::Image {
-        path: path.to_owned(),
-        source,
-    };
-    let decoded = image::ImageReader::open(path)
-        .map_err(|e| image_error(image::ImageError::IoError(e)))?
-        .with_guessed_format()
-        .map_err(|e| image_error(image::ImageError::IoError(e)))?
-        .decode()
-        .map_err(image_error)?;
+    let decoded = crate::image::decode_image(path)?;
     let DynamicImage::ImageRgb16(rgb) = decoded else {
         return Err(FlowError::format(
             path,

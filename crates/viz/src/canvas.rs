@@ -24,15 +24,7 @@ impl Canvas {
 
     /// Wraps an existing RGB buffer.
     pub fn from_rgb(width: u32, height: u32, rgb: Vec<u8>) -> Result<Self, VizError> {
-        let expected = width as usize * height as usize * 3;
-        if rgb.len() != expected {
-            return Err(VizError::BufferSize {
-                width,
-                height,
-                got: rgb.len(),
-                expected,
-            });
-        }
+        crate::check_rgb_len(width, height, &rgb)?;
         Ok(Self { width, height, rgb })
     }
 

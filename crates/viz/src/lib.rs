@@ -36,8 +36,8 @@ pub enum VizError {
     },
 }
 
-/// Encodes an RGB buffer (`width × height × 3`, row-major) as PNG and writes it atomically.
-pub fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<(), VizError> {
+/// Checks that an RGB buffer holds `width × height × 3` bytes.
+pub(crate) fn check_rgb_len(width: u32, height: u32, rgb: &[u8]) -> Result<(), VizError> {
     let expected = width as usize * height as usize * 3;
     if rgb.len() != expected {
         return Err(VizError::BufferSize {
@@ -47,6 +47,12 @@ pub fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<(),
             expected,
         });
     }
+    Ok(())
+}
+
+/// Encodes an RGB buffer (`width × height × 3`, row-major) as PNG and writes it atomically.
+pub fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<(), VizError> {
+    check_rgb_len(width, height, rgb)?;
     let mut bytes = Vec::new();
     let encoder = image::codecs::png::PngEncoder::new(&mut bytes);
     image::ImageEncoder::write_image(encoder, rgb, width, height, image::ExtendedColorType::Rgb8).map_err(|e| {
