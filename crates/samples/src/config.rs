@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use cmflow_optflow::FlowParams;
-use cmflow_supervision::Compat;
+use cmflow_supervision::{Compat, StationaryTrackParams};
 use cmflow_tracker::{DetectorConfig, TrackerConfig};
 
 /// Every rule of sample preparation that a user may change, with SPEC's values as defaults.
@@ -30,6 +30,10 @@ pub struct PrepareConfig {
     pub image_size: Option<[u32; 2]>,
     /// The 3D multi-object tracker that turns detections into tracks (train split).
     pub tracker: TrackerConfig,
+    /// Parked objects keep one world-fixed box while they stand still, so detector jitter
+    /// does not make them look moving (train split, tracker output; off with `compat =
+    /// "official"`, which uses the tracks as given).
+    pub stationary_tracks: StationaryTrackParams,
     /// The built-in LiDAR detector, used when neither tracks nor detections are given. Its
     /// image size is taken from each clip's camera images.
     pub detector: DetectorConfig,
@@ -49,6 +53,7 @@ impl Default for PrepareConfig {
             label_dir: None,
             image_size: None,
             tracker: TrackerConfig::default(),
+            stationary_tracks: StationaryTrackParams::default(),
             detector: DetectorConfig::default(),
             optical_flow: FlowParams::default(),
         }
@@ -64,6 +69,8 @@ impl PrepareConfig {
             self.moving_threshold,
             self.max_box_flow,
             self.default_dt,
+            self.stationary_tracks.max_speed,
+            self.stationary_tracks.half_window,
         ];
         if finite.iter().any(|v| !v.is_finite()) {
             return Err("configuration values must be finite".into());

@@ -7,7 +7,7 @@ use rayon::prelude::*;
 
 use cmflow_supervision::camera::{CameraError, FlowSource, pair_flow};
 use cmflow_supervision::lidar::{LidarError, TrackSource, TrackingQuality, clip_tracks, tracking_quality};
-use cmflow_supervision::{BoxFlowStats, MotionLabelParams};
+use cmflow_supervision::{BoxFlowStats, Compat, MotionLabelParams, freeze_stationary_tracks};
 use cmflow_vod::{
     ClipRange, ClipSet, FlowField, FrameId, ObjectLabel, Split, VodError, VodLayout, frame_name, read_clip_poses,
     read_labels, read_timestamps,
@@ -321,12 +321,32 @@ impl Job<'_> {
                 tracks.dropped_detections
             );
         }
+        let mut labels = tracks.labels;
+        let stationary = &self.options.config.stationary_tracks;
+        if self.options.config.compat == Compat::Fixed && stationary.enabled {
+            let times = self.frame_times(frames);
+            let frozen = freeze_stationary_tracks(&mut labels, world_from_camera, &times, stationary);
+            tracing::info!("{clip}: {frozen} boxes of stationary tracks frozen in place");
+        }
         let annotations: Option<Vec<Vec<ObjectLabel>>> = frames
             .iter()
             .map(|&f| read_labels(&self.annotation_file(Split::Train, f).path).ok())
             .collect();
-        let quality = annotations.map(|a| tracking_quality(&tracks.labels, &a));
-        Ok(Some((tracks.labels, quality)))
+        let quality = annotations.map(|a| tracking_quality(&labels, &a));
+        Ok(Some((labels, quality)))
+    }
+
+    /// Each frame's time in seconds: its timestamp when every frame has one, else frame
+    /// index × the default interval.
+    fn frame_times(&self, frames: &[FrameId]) -> Vec<f64> {
+        let stamped: Option<Vec<f64>> = self
+            .timestamps
+            .and_then(|t| frames.iter().map(|f| t.get(f).copied()).collect());
+        stamped.unwrap_or_else(|| {
+            (0..frames.len())
+                .map(|i| i as f64 * self.options.config.default_dt)
+                .collect()
+        })
     }
 
     /// The optical flow of a train pair, or `None` when the cue is absent (logged).

@@ -6,6 +6,8 @@
 //! - the pseudo motion labels of §3.6: radial-velocity S^v (odometer), LiDAR S^l, fused S;
 //! - the LiDAR cue ([`lidar`]): object tracks per clip from precomputed tracks, external
 //!   detections, or cmflow's detector + tracker, and their agreement with annotations;
+//! - stationary-track freezing ([`freeze_stationary_tracks`]): parked objects keep one
+//!   world-fixed box, so detector jitter does not make them look moving;
 //! - the camera cue ([`camera`]): optical flow at each radar point's pixel (§1.7, §3.5).
 
 mod box_flow;
@@ -14,6 +16,7 @@ mod compat;
 mod ground_truth;
 pub mod lidar;
 mod motion_labels;
+mod stationary;
 
 pub use box_flow::{BoxFlow, BoxFlowStats, FrameBoxes, box_flow};
 pub use compat::Compat;
@@ -21,3 +24,4 @@ pub use ground_truth::{GroundTruth, ground_truth, rigid_flow};
 pub use motion_labels::{
     MotionLabelParams, MotionLabels, ego_radial_velocity, lidar_moving, motion_labels, radial_velocity_static,
 };
+pub use stationary::{StationaryTrackParams, freeze_stationary_tracks};
