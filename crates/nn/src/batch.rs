@@ -83,6 +83,6 @@ pub fn pair_input(
         v_r: tensor2(&v_r, device),                                           // [B, N]
         unit1: tensor3(&unit1, device),                                       // [B, N, 3]
         dt: Tensor::from_data(TensorData::new(dts.to_vec(), [b, 1]), device), // [B, 1]
-        neighbors: NeighborTensors::from_lists(&nb, device),
+        neighbors: NeighborTensors::from_lists(&nb, &spec.ks, spec.k_cost, device),
     })
 }

@@ -2,6 +2,7 @@
 //! (§4) and inference, on burn 0.22 (flex CPU backend; `gpu` feature: wgpu).
 
 pub mod batch;
+pub mod bench;
 pub mod error;
 pub mod infer;
 pub mod loss;
@@ -11,3 +12,24 @@ pub mod neighbors;
 pub mod train;
 
 pub use model::{ForwardOptions, ModelConfig, ModelKind, Network, Output, PairInput, SizePreset};
+
+/// Makes glibc's allocator keep freed memory for reuse instead of returning every large block to
+/// the kernel. The network's activations are hundreds of MB each, so by default every one is a
+/// fresh `mmap` whose pages fault in on first touch (that was a third of the training step's CPU
+/// time). Process-wide and idempotent; [`train::train`] and [`bench::run_bench`] call it, a CLI
+/// may call it at start-up. A no-op on other platforms.
+pub fn tune_allocator() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        #[cfg(all(target_os = "linux", target_env = "gnu"))]
+        // SAFETY: mallopt only changes allocator parameters; it is called once, before the
+        // large allocations it concerns.
+        unsafe {
+            // Serve large blocks from the heap (no mmap per block) and never trim it.
+            libc::mallopt(libc::M_MMAP_MAX, 0);
+            libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+            libc::mallopt(libc::M_TOP_PAD, 64 << 20);
+        }
+        tracing::debug!("allocator tuned for large reusable blocks");
+    });
+}

@@ -75,3 +75,69 @@ fn tiny_store_trains_and_checkpoint_reloads() {
     let err = train(&bad, &store, &dir.path().join("bad"), &|_| {}).unwrap_err();
     assert!(err.to_string().contains("fg_mask"), "{err}");
 }
+
+/// Every float tensor of a module, in visiting order.
+struct Collect(Vec<Vec<f32>>);
+
+impl burn::module::ModuleVisitor for Collect {
+    fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+        self.0.push(param.val().into_data().try_to_vec::<f32>().unwrap());
+    }
+}
+
+fn tensors<M: burn::module::Module>(m: &M) -> Vec<Vec<f32>> {
+    let mut c = Collect(Vec::new());
+    m.visit(&mut c);
+    c.0
+}
+
+#[test]
+fn cmflow_t_and_raflow_train_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = make_store(dir.path());
+    for (model, supervision) in [(ModelKind::CmflowT, "o"), (ModelKind::Raflow, "none")] {
+        let cfg = TrainConfig {
+            model,
+            size: SizePreset::Small,
+            supervision: supervision.parse::<Supervision>().unwrap(),
+            epochs: 2,
+            batch_size: 4,
+            val_batch_size: 4,
+            points: 48,
+            clip_len: 3,
+            lr: 2e-3,
+            ..TrainConfig::default()
+        };
+        let run = dir.path().join(format!("{model:?}"));
+        let report = train(&cfg, &store, &run, &|_| {}).unwrap();
+        assert_eq!(report.epochs.len(), 2);
+        for e in &report.epochs {
+            assert!(e.steps > 0, "{model:?}: no steps");
+            let t = &e.train;
+            assert!(
+                [t.total, t.chamfer, t.smooth, t.radial].iter().all(|v| v.is_finite()),
+                "{model:?}: {t:?}"
+            );
+            assert_eq!(t.ego.is_some(), model != ModelKind::Raflow);
+        }
+        if model == ModelKind::CmflowT {
+            // One optimiser step per frame of each mini-clip.
+            assert_eq!(report.epochs[0].steps % cfg.clip_len, 0);
+        }
+        // Training moved the weights away from the seeded initialisation.
+        let device = Device::flex();
+        let init = cfg.model_config().init(cfg.seed, &device);
+        let (last, mcfg) = load_run(&run, Some(&run.join("last.safetensors")), &device).unwrap();
+        let (a, b) = (tensors(&init), tensors(&last));
+        assert_eq!(a.len(), b.len());
+        assert!(a != b, "{model:?}: weights did not change");
+        // The best checkpoint reloads to the exact validation metric it was chosen with.
+        let (best, _) = load_run(&run, None, &device).unwrap();
+        let val = validation_set(&cfg, &store).unwrap();
+        let m = validate(&best, &mcfg, &cfg, &val, &device).unwrap();
+        assert_eq!(Some(m.rne), report.best_val_rne, "{model:?}");
+        // Reloading twice gives identical outputs.
+        let (again, _) = load_run(&run, None, &device).unwrap();
+        assert_eq!(tensors(&best), tensors(&again));
+    }
+}

@@ -4,7 +4,7 @@ use burn::nn::Linear;
 use burn::prelude::*;
 use burn::tensor::activation::{sigmoid, tanh};
 
-use super::encoder::ConvBnRelu;
+use super::encoder::{ConvBnRelu, PointInput};
 use super::init::Init;
 
 /// `mlp` blocks of 1×1 conv (no bias) + BN + ReLU, then a 1×1 conv (no bias) to `c_out`.
@@ -29,11 +29,17 @@ impl Head {
     }
 
     /// `[R, C_in]` → `[R, C_out]` (no activation on the output).
-    pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
-        for l in &self.layers {
-            x = l.forward(x);
+    pub fn forward(&self, x: impl Into<PointInput>) -> Tensor<2> {
+        let x: PointInput = x.into();
+        let mut layers = self.layers.iter();
+        let mut h = match layers.next() {
+            Some(first) => first.forward_input(&x),
+            None => x.dense(),
+        };
+        for l in layers {
+            h = l.forward(h);
         }
-        self.out.forward(x)
+        self.out.forward(h)
     }
 }
 

@@ -160,6 +160,25 @@ impl ModelConfig {
             motion_head,
             gru,
         }
+        .map(&mut StableParamIds(PARAM_ID_BASE))
+    }
+}
+
+/// First parameter id of every network: ids are assigned in visiting order (see
+/// [`StableParamIds`]), so two networks of one configuration have the same ids.
+const PARAM_ID_BASE: u64 = 0xC3F1_0000_0000;
+
+/// Gives every float parameter the id `base + its index in visiting order`. burn draws random
+/// ids, but the optimiser state is keyed by id, so a resumed run needs the ids of the run it
+/// continues.
+struct StableParamIds(u64);
+
+impl burn::module::ModuleMapper for StableParamIds {
+    fn map_float<const D: usize>(&mut self, param: burn::module::Param<Tensor<D>>) -> burn::module::Param<Tensor<D>> {
+        let (_, tensor, mapper) = param.consume();
+        let id = burn::module::ParamId::from(self.0);
+        self.0 += 1;
+        burn::module::Param::from_mapped_value(id, tensor, mapper)
     }
 }
 
@@ -207,27 +226,57 @@ pub fn trainable_params<M: Module>(module: &M) -> usize {
     v.count
 }
 
-/// Neighbour lists as index tensors (global rows), computed outside autodiff.
+/// Neighbour lists as index tensors (global rows, **slot-major**: entry `s·R + i` is the `s`-th
+/// neighbour of row `i`), computed outside autodiff.
 #[derive(Clone, Debug)]
 pub struct NeighborTensors {
-    pub ball1: Vec<Tensor<1, Int>>,
-    pub ball2: Vec<Tensor<1, Int>>,
+    /// Per encoder scale: the ball-query grouping of pc1 in pc1.
+    pub ball1: Vec<encoder::Grouping>,
+    /// Per encoder scale: the ball-query grouping of pc2 in pc2.
+    pub ball2: Vec<encoder::Grouping>,
     pub knn12: Tensor<1, Int>,
     pub knn11: Tensor<1, Int>,
 }
 
+/// Query-major `[R·k]` (row `i`'s k neighbours together) → slot-major `[k·R]`.
+pub fn slot_major(v: &[u32], k: usize) -> Vec<i64> {
+    if k == 0 {
+        return Vec::new();
+    }
+    let r = v.len() / k;
+    let mut out = vec![0i64; v.len()];
+    for (i, row) in v.chunks_exact(k).enumerate() {
+        for (s, &j) in row.iter().enumerate() {
+            out[s * r + i] = j as i64;
+        }
+    }
+    out
+}
+
 impl NeighborTensors {
-    pub fn from_lists(nb: &crate::neighbors::BatchNeighbors, device: &Device) -> Self {
-        let t = |v: &[u32]| {
-            let data: Vec<i64> = v.iter().map(|&i| i as i64).collect();
+    /// `nb` holds query-major lists (as [`crate::neighbors::NeighborSpec::compute`] returns
+    /// them); `ks` the per-scale neighbour counts and `k_cost` the cost volume's.
+    pub fn from_lists(nb: &crate::neighbors::BatchNeighbors, ks: &[usize], k_cost: usize, device: &Device) -> Self {
+        let t = |v: &[u32], k: usize| {
+            let data = slot_major(v, k);
             let n = data.len();
             Tensor::<1, Int>::from_data(TensorData::new(data, [n]), device)
         };
         Self {
-            ball1: nb.ball1.iter().map(|v| t(v)).collect(),
-            ball2: nb.ball2.iter().map(|v| t(v)).collect(),
-            knn12: t(&nb.knn12),
-            knn11: t(&nb.knn11),
+            ball1: nb
+                .ball1
+                .iter()
+                .zip(ks)
+                .map(|(v, &k)| encoder::Grouping::new(v, k, device))
+                .collect(),
+            ball2: nb
+                .ball2
+                .iter()
+                .zip(ks)
+                .map(|(v, &k)| encoder::Grouping::new(v, k, device))
+                .collect(),
+            knn12: t(&nb.knn12, k_cost),
+            knn11: t(&nb.knn11, k_cost),
         }
     }
 }
@@ -285,8 +334,14 @@ pub struct ForwardOptions {
 }
 
 impl Network {
-    /// The backbone up to `E` (SPEC §2.2 steps 1–6). Returns `([B·N, 2P] E, next hidden)`.
-    fn backbone(&self, cfg: &ModelConfig, x: &PairInput, opts: &ForwardOptions) -> (Tensor<2>, Option<Tensor<2>>) {
+    /// The backbone up to `E` (SPEC §2.2 steps 1–6). Returns `(E = [P | g], next hidden)` with
+    /// the global feature g kept per cloud (see [`encoder::PointInput`]).
+    fn backbone(
+        &self,
+        cfg: &ModelConfig,
+        x: &PairInput,
+        opts: &ForwardOptions,
+    ) -> (encoder::PointInput, Option<Tensor<2>>) {
         let [b, n, _] = x.pos1.dims();
         let [_, m, _] = x.pos2.dims();
         let c_in = cfg.in_features;
@@ -295,26 +350,38 @@ impl Network {
         let ft1 = x.feat1.clone().reshape([b * n, c_in]); // [B·N, C]
         let ft2 = x.feat2.clone().reshape([b * m, c_in]); // [B·M, C]
         let nb = &x.neighbors;
-        let l1 = self
-            .enc1
-            .forward(xyz1.clone(), ft1.clone(), &nb.ball1, &cfg.ks, opts.direct); // [B·N, L]
-        let l2 = self.enc1.forward(xyz2.clone(), ft2, &nb.ball2, &cfg.ks, opts.direct); // [B·M, L]
-        let f1 = with_global(l1, b, n); // [B·N, 2L]
-        let f2 = with_global(l2, b, m); // [B·M, 2L]
+        let l1 = self.enc1.forward(xyz1.clone(), ft1.clone(), &nb.ball1, opts.direct); // [B·N, L]
+        let l2 = self.enc1.forward(xyz2.clone(), ft2, &nb.ball2, opts.direct); // [B·M, L]
+        let [_, l] = l1.dims();
+        let g1 = global_max(l1.clone(), b, n); // [B, L]
+        let g2 = global_max(l2.clone(), b, m); // [B, L]
+        // F = [local | global]: the global half stays per cloud.
+        let f1 = encoder::PointInput {
+            local: l1.clone(),
+            global: Some((g1.clone(), l)),
+        }; // [B·N, 2L]
+        let f2 = encoder::PointInput {
+            local: l2,
+            global: Some((g2, l)),
+        }; // [B·M, 2L]
         let cost = self.cost.forward(
             xyz1.clone(),
             xyz2,
-            f1.clone(),
+            f1,
             f2,
             nb.knn12.clone(),
             nb.knn11.clone(),
             cfg.k_cost,
             opts.direct,
         ); // [B·N, C_cost]
-        let e0 = Tensor::cat(vec![ft1, f1, cost], 1); // [B·N, 3 + 2L + C_cost]
-        let p = self.enc2.forward(xyz1, e0, &nb.ball1, &cfg.ks, opts.direct); // [B·N, P]
+        // E0 = [ft1 | F1 | cost] with F1's global half at column c_in + L.
+        let e0 = encoder::PointInput {
+            local: Tensor::cat(vec![ft1, l1, cost], 1),
+            global: Some((g1, c_in + l)),
+        }; // [B·N, 3 + 2L + C_cost]
+        let p = self.enc2.forward(xyz1, e0, &nb.ball1, opts.direct); // [B·N, P]
         let [_, pc] = p.dims();
-        let g = p.clone().reshape([b, n, pc]).max_dim(1).reshape([b, pc]); // [B, P]
+        let g = global_max(p.clone(), b, n); // [B, P]
         let (g, hidden) = match &self.gru {
             Some(gru) => {
                 let h = opts
@@ -326,8 +393,13 @@ impl Network {
             }
             None => (g, None),
         };
-        let g = g.reshape([b, 1, pc]).repeat_dim(1, n).reshape([b * n, pc]); // [B·N, P]
-        (Tensor::cat(vec![p, g], 1), hidden)
+        (
+            encoder::PointInput {
+                local: p,
+                global: Some((g, pc)),
+            },
+            hidden,
+        )
     }
 
     /// The full forward pass of the configured model.
@@ -362,16 +434,10 @@ impl Network {
     }
 }
 
-/// `[B·R, L]` local features → `[B·R, 2L]` with the per-cloud max over points appended.
-fn with_global(local: Tensor<2>, b: usize, r: usize) -> Tensor<2> {
+/// `[B·R, L]` local features → `[B, L]` per-cloud max over points.
+fn global_max(local: Tensor<2>, b: usize, r: usize) -> Tensor<2> {
     let [_, l] = local.dims();
-    let g = local
-        .clone()
-        .reshape([b, r, l])
-        .max_dim(1)
-        .repeat_dim(1, r)
-        .reshape([b * r, l]); // [B·R, L]
-    Tensor::cat(vec![local, g], 1)
+    local.reshape([b, r, l]).max_dim(1).reshape([b, l])
 }
 
 /// Refinement (SPEC §2.4): points where `mask` is true take the rigid flow `T̂·p − p`.

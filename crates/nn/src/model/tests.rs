@@ -1,5 +1,6 @@
 use super::*;
 use crate::batch::pair_input;
+use burn::tensor::activation::relu;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -92,13 +93,11 @@ fn factorised_set_conv_scale_equals_direct() {
     let idx = crate::neighbors::ball_query(&pts, 8.0, 8);
     let xyz = crate::batch::tensor3(&[pts], &dev).reshape([n, 3]);
     let f = Tensor::<2>::from_data(TensorData::new(feat, [n, 1027]), &dev);
-    let idx = Tensor::<1, Int>::from_data(
-        TensorData::new(idx.iter().map(|&i| i as i64).collect::<Vec<_>>(), [n * 8]),
-        &dev,
-    );
+    let g = encoder::Grouping::new(&idx, 8, &dev);
+    assert!(g.pairs() < n * 8, "the test should have padded repeats");
     let xf = Tensor::cat(vec![xyz.clone(), f.clone()], 1);
-    let a = values(scale.forward(xyz.clone(), xf, idx.clone(), 8));
-    let b = values(scale.forward_direct(xyz, f, idx, 8));
+    let a = values(scale.forward(xyz.clone(), xf, &g));
+    let b = values(scale.forward_direct(xyz, f, &g));
     assert!(rel_diff(&a, &b) < 1e-4, "{}", rel_diff(&a, &b));
 }
 
@@ -181,5 +180,201 @@ fn gru_cell_follows_pytorch_equations() {
         let nn = (lin(&wi, &bi, &xv, 8 + j) + r * lin(&wh, &bh, &hv, 8 + j)).tanh();
         let expect = (1.0 - z) * nn + z * hv[j] as f64;
         assert!((out[j] as f64 - expect).abs() < 1e-5, "{j}: {} vs {expect}", out[j]);
+    }
+}
+
+#[test]
+fn custom_batch_norm_matches_burn() {
+    use burn::tensor::Distribution;
+    let ad = Device::flex().autodiff();
+    let mut init = init::Init::new(4, &ad);
+    let layer = encoder::ConvBnRelu::new(&mut init, 7, 5);
+    let x = (Tensor::<2>::random([300, 7], Distribution::Normal(0.0, 1.0), &ad) * 3.0 + 2.0).require_grad();
+    let r = Tensor::<2>::random([300, 5], Distribution::Normal(0.0, 1.0), &ad);
+    // Training mode: output, input gradient and running statistics against burn's BatchNorm.
+    let ours = layer.forward(x.clone());
+    let gx_ours = x.grad(&(ours.clone() * r.clone()).sum().backward()).unwrap();
+    let theirs = relu(layer.bn.forward(layer.linear.forward(x.clone())));
+    let gx_theirs = x.grad(&(theirs.clone() * r.clone()).sum().backward()).unwrap();
+    assert!(rel_diff(&values(ours), &values(theirs)) < 1e-5);
+    let (a, b) = (values(gx_ours), values(gx_theirs));
+    assert!(rel_diff(&a, &b) < 1e-4, "grad {}", rel_diff(&a, &b));
+    // Both updated the running statistics once from the same batch: ours then burn's, so the
+    // variance after two identical updates is v·0.81 + s·0.19 either way; compare with a fresh
+    // layer updated by burn twice.
+    let mut init2 = init::Init::new(4, &ad);
+    let twice = encoder::ConvBnRelu::new(&mut init2, 7, 5);
+    let _ = twice.bn.forward(twice.linear.forward(x.clone()));
+    let _ = twice.bn.forward(twice.linear.forward(x.clone()));
+    let v = |bn: &burn::nn::BatchNorm| {
+        (
+            values(bn.running_mean.value_sync()),
+            values(bn.running_var.value_sync()),
+        )
+    };
+    let ((m1, v1), (m2, v2)) = (v(&layer.bn), v(&twice.bn));
+    assert!(
+        rel_diff(&m1, &m2) < 1e-5 && rel_diff(&v1, &v2) < 1e-5,
+        "{m1:?} {m2:?} {v1:?} {v2:?}"
+    );
+    // Eval mode (running statistics, folded into the weights) on the plain device.
+    let plain = layer.valid();
+    let xp = x.inner();
+    let a = values(plain.forward(xp.clone()));
+    let b = values(relu(plain.bn.forward(plain.linear.forward(xp))));
+    assert!(rel_diff(&a, &b) < 1e-5, "eval {}", rel_diff(&a, &b));
+}
+
+#[test]
+fn slot_major_set_conv_equals_query_major_reference() {
+    // The original query-major formulation with burn's BatchNorm, against the slot-major
+    // factorised scale, in training mode (autodiff) and eval mode.
+    for dev in [Device::flex().autodiff(), Device::flex()] {
+        let mut init = init::Init::new(8, &dev);
+        let scale = encoder::SetConvScale::new(&mut init, 5, &[16, 12, 8], &[6]);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let n = 40;
+        let k = 6;
+        let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n).iter().map(|p| [p[0], p[1], p[2]]).collect();
+        let feat: Vec<f32> = (0..n * 5).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let qm = crate::neighbors::ball_query(&pts, 6.0, k);
+        let xyz = crate::batch::tensor3(&[pts], &dev).reshape([n, 3]);
+        let f = Tensor::<2>::from_data(TensorData::new(feat, [n, 5]), &dev);
+        let idx_qm = Tensor::<1, Int>::from_data(
+            TensorData::new(qm.iter().map(|&i| i as i64).collect::<Vec<_>>(), [n * k]),
+            &dev,
+        );
+        let grouping = encoder::Grouping::new(&qm, k, &dev);
+        assert!(grouping.pairs() < n * k, "the test should have padded repeats");
+        let reference = {
+            let off = (xyz.clone().select(0, idx_qm.clone()).reshape([n, k, 3]) - xyz.clone().reshape([n, 1, 3]))
+                .reshape([n * k, 3]);
+            let g = Tensor::cat(vec![off, f.clone().select(0, idx_qm)], 1);
+            let block = |l: &encoder::ConvBnRelu, h: Tensor<2>| relu(l.bn.forward(l.linear.forward(h)));
+            let mut h = block(&scale.first, g);
+            for l in &scale.mlp {
+                h = block(l, h);
+            }
+            let [_, c] = h.dims();
+            let mut y = h.reshape([n, k, c]).max_dim(1).reshape([n, c]);
+            for l in &scale.mlp2 {
+                y = block(l, y);
+            }
+            y
+        };
+        let xf = Tensor::cat(vec![xyz.clone(), f.clone()], 1);
+        let ours = scale.forward(xyz.clone(), xf, &grouping);
+        let direct = scale.forward_direct(xyz, f, &grouping);
+        let r = values(reference);
+        assert!(rel_diff(&values(ours), &r) < 1e-4, "autodiff {}", dev.is_autodiff());
+        assert!(rel_diff(&values(direct), &r) < 1e-4);
+    }
+}
+
+#[test]
+fn leaky_relu_is_exact() {
+    let dev = Device::flex();
+    let x = Tensor::<2>::from_data(
+        TensorData::new(vec![-3.7f32, -1e-30, 0.0, 2.5, -0.1, 1e30], [2, 3]),
+        &dev,
+    );
+    let ad = Device::flex().autodiff();
+    let ours = values(cost_volume::leaky_relu(Tensor::from_data(x.to_data(), &ad), 0.1));
+    let theirs = values(burn::tensor::activation::leaky_relu(x, 0.1));
+    assert_eq!(ours, theirs);
+}
+
+#[test]
+fn param_ids_are_stable_across_inits() {
+    let dev = Device::flex();
+    let cfg = ModelConfig::new(ModelKind::CmflowT, SizePreset::Small);
+    // Trainable parameters only: batch-norm running statistics keep burn's own ids (the
+    // optimiser never sees them).
+    struct Ids(Vec<u64>, Vec<String>);
+    impl burn::module::ModuleVisitor for Ids {
+        fn enter_module(&mut self, name: &str, _container_type: &str) {
+            self.1.push(name.to_owned());
+        }
+        fn exit_module(&mut self, _name: &str, _container_type: &str) {
+            self.1.pop();
+        }
+        fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<Tensor<D>>) {
+            if !self.1.last().is_some_and(|n| n.starts_with("running_")) {
+                self.0.push(p.id.val());
+            }
+        }
+    }
+    let ids = |seed| {
+        let mut v = Ids(Vec::new(), Vec::new());
+        cfg.init(seed, &dev).visit(&mut v);
+        v.0
+    };
+    let a = ids(1);
+    assert_eq!(a, ids(2));
+    let mut sorted = a.clone();
+    sorted.sort_unstable();
+    sorted.dedup();
+    assert_eq!(sorted.len(), a.len(), "ids are unique");
+}
+
+#[test]
+fn deduplicated_training_gradients_equal_direct() {
+    // Training mode: the factorised scale (distinct pairs, weighted batch statistics) and the
+    // direct one (every padded slot) give the same input and weight gradients.
+    let dev = Device::flex().autodiff();
+    let mut init = init::Init::new(12, &dev);
+    let scale = encoder::SetConvScale::new(&mut init, 4, &[16, 8], &[8]);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let (n, k) = (50, 8);
+    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n).iter().map(|p| [p[0], p[1], p[2]]).collect();
+    let feat: Vec<f32> = (0..n * 4).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let g = encoder::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, &dev);
+    assert!(g.pairs() < n * k);
+    let xyz = crate::batch::tensor3(&[pts], &dev).reshape([n, 3]);
+    let f = Tensor::<2>::from_data(TensorData::new(feat, [n, 4]), &dev).require_grad();
+    let r = Tensor::<2>::random([n, 8], burn::tensor::Distribution::Normal(0.0, 1.0), &dev);
+    let xf = Tensor::cat(vec![xyz.clone(), f.clone()], 1);
+    let ga = (scale.forward(xyz.clone(), xf, &g) * r.clone()).sum().backward();
+    let gb = (scale.forward_direct(xyz, f.clone(), &g) * r).sum().backward();
+    let (a, b) = (values(f.grad(&ga).unwrap()), values(f.grad(&gb).unwrap()));
+    assert!(rel_diff(&a, &b) < 1e-4, "input grad {}", rel_diff(&a, &b));
+    let w = &scale.first.linear.weight;
+    let (a, b) = (values(w.grad(&ga).unwrap()), values(w.grad(&gb).unwrap()));
+    assert!(rel_diff(&a, &b) < 1e-4, "weight grad {}", rel_diff(&a, &b));
+}
+
+#[test]
+fn max_over_slots_matches_max_dim() {
+    for k in [1usize, 2, 3, 5, 8, 32] {
+        let (r, c) = (7, 3);
+        let dev = Device::flex();
+        let x = Tensor::<2>::random([k * r, c], burn::tensor::Distribution::Normal(0.0, 1.0), &dev);
+        let expect = values(x.clone().reshape([k, r * c]).max_dim(0).reshape([r, c]));
+        assert_eq!(values(encoder::max_slots(x.clone(), k, r)), expect, "k = {k}");
+        let ad = Device::flex().autodiff();
+        let xa = Tensor::<2>::from_data(x.into_data(), &ad);
+        assert_eq!(values(encoder::max_slots(xa, k, r)), expect, "k = {k}, autodiff");
+    }
+}
+
+#[test]
+fn split_global_columns_multiply_like_dense_rows() {
+    use burn::tensor::Distribution::Normal;
+    let dev = Device::flex();
+    let (b, r) = (3, 5);
+    for (cl, g, at) in [(4usize, 2usize, 0usize), (4, 2, 1), (4, 2, 4), (0, 3, 0)] {
+        let x = encoder::PointInput {
+            local: Tensor::<2>::random([b * r, cl], Normal(0.0, 1.0), &dev),
+            global: Some((Tensor::<2>::random([b, g], Normal(0.0, 1.0), &dev), at)),
+        };
+        let w = Tensor::<2>::random([cl + g, 6], Normal(0.0, 1.0), &dev);
+        let dense = x.dense();
+        assert_eq!(dense.dims(), [b * r, cl + g]);
+        let (a, d) = (values(x.matmul(w.clone())), values(dense.clone().matmul(w)));
+        assert!(rel_diff(&a, &d) < 1e-5, "at {at}: {}", rel_diff(&a, &d));
+        // Row 7 (cloud 1) carries cloud 1's global values at `at`.
+        let row = values(dense.slice([7..8, at..at + g]));
+        let glob = values(x.global.as_ref().unwrap().0.clone().slice([1..2, 0..g]));
+        assert_eq!(row, glob);
     }
 }

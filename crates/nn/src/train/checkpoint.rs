@@ -1,9 +1,11 @@
-//! Checkpoints (burn's SafetensorsStore, written atomically) and JSON side files.
+//! Checkpoints (burn's SafetensorsStore, written atomically), optimiser state and JSON / CSV side
+//! files.
 
 use std::io::Write;
 use std::path::Path;
 
 use burn::module::Module;
+use burn::optim::ModuleOptimizer;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::Serialize;
 
@@ -55,12 +57,75 @@ pub fn load(net: &mut Network, path: &Path) -> Result<(), NnError> {
     Ok(())
 }
 
-pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), NnError> {
-    let text = serde_json::to_string_pretty(value)?;
-    std::fs::write(path, text).map_err(|source| NnError::Io {
+/// Writes `bytes` to `path` atomically (temporary file, fsync, rename).
+pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<(), NnError> {
+    cmflow_vod::write_atomic(path, bytes).map_err(|e| NnError::Checkpoint {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })
+}
+
+pub fn read_bytes(path: &Path) -> Result<Vec<u8>, NnError> {
+    std::fs::read(path).map_err(|source| NnError::Io {
         path: path.to_owned(),
         source,
     })
+}
+
+/// Pretty JSON, written atomically.
+pub fn write_json<T: Serialize>(path: &Path, value: &T) -> Result<(), NnError> {
+    let text = serde_json::to_string_pretty(value)?;
+    write_bytes(path, text.as_bytes())
+}
+
+/// Saves burn's optimiser state (Adam moments and step counts, keyed by parameter id; see
+/// `StableParamIds` in the model) atomically. Returns the bytes' checksum.
+pub fn save_optimizer(optim: &ModuleOptimizer, path: &Path) -> Result<u64, NnError> {
+    let bytes = optim.into_bytes().map_err(|e| NnError::Checkpoint {
+        path: path.to_owned(),
+        message: format!("optimizer state: {e:?}"),
+    })?;
+    write_bytes(path, &bytes)?;
+    Ok(fnv1a(&bytes))
+}
+
+/// Loads optimiser state saved by [`save_optimizer`] into `optim`, checking its checksum.
+pub fn load_optimizer(optim: ModuleOptimizer, path: &Path, checksum: u64) -> Result<ModuleOptimizer, NnError> {
+    let bytes = read_bytes(path)?;
+    if fnv1a(&bytes) != checksum {
+        return Err(NnError::Checkpoint {
+            path: path.to_owned(),
+            message: "optimizer state does not match train_state.json (interrupted while saving?)".into(),
+        });
+    }
+    optim
+        .from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))
+        .map_err(|e| NnError::Checkpoint {
+            path: path.to_owned(),
+            message: format!("optimizer state: {e:?}"),
+        })
+}
+
+/// FNV-1a, 64 bit: ties the side files of a resumable checkpoint together.
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
+}
+
+/// The checksum of a file.
+pub fn file_checksum(path: &Path) -> Result<u64, NnError> {
+    Ok(fnv1a(&read_bytes(path)?))
+}
+
+/// One JSON line per item, the whole file rewritten atomically.
+pub fn write_jsonl<T: Serialize>(path: &Path, items: &[T]) -> Result<(), NnError> {
+    let mut text = String::new();
+    for item in items {
+        text.push_str(&serde_json::to_string(item)?);
+        text.push('\n');
+    }
+    write_bytes(path, text.as_bytes())
 }
 
 pub fn append_jsonl<T: Serialize>(path: &Path, value: &T) -> Result<(), NnError> {

@@ -1,7 +1,13 @@
 //! Training (SPEC §4): Adam (lr 1e-3, weight decay 1e-4) with lr × 0.9 per epoch, seeded
 //! resampling to 256 points, seeded initialisation, validation RNE every epoch on a fixed seeded
 //! subset (SPEC §11), best-on-val checkpoint (safetensors) with the resolved config and a
-//! metrics log beside it.
+//! metrics log (`metrics.jsonl`, `metrics.csv`) beside it.
+//!
+//! After every epoch the run also writes `last.safetensors`, the optimiser state
+//! (`last.optim.bpk`) and `train_state.json` (epoch, learning rate, best so far, the log), all
+//! atomically and the state last, so [`train_with_options`] with `resume` continues exactly: on
+//! CPU a resumed run reaches bit-identical weights (test `resumed_run_reaches_the_same_weights`).
+//! Nothing else carries over between epochs: batches and resampling are seeded per epoch.
 //!
 //! The loop is our own rather than burn-train's `Learner`: CMFlow(T) takes one optimiser step per
 //! frame of a mini-clip with the detached GRU state carried between steps (SPEC §2.5), and the
@@ -234,19 +240,96 @@ fn validation_samples(cfg: &TrainConfig, store: &SampleStore) -> Result<Vec<Samp
     Ok(val_set)
 }
 
-/// Trains a model on `store`, writing `config.json`, `metrics.jsonl`, `best.safetensors` and
-/// `last.safetensors` into `out`.
+/// Options of a training call that are not part of the run's identity (not in `config.json`).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct TrainOptions {
+    /// Continue the run in `out` after its last completed epoch (from `train_state.json`,
+    /// `last.safetensors` and `last.optim.bpk`). The configuration must equal the run's except
+    /// for `epochs`; the resumed run reaches the same weights as an uninterrupted one.
+    pub resume: bool,
+}
+
+/// Everything besides the weights that continuing a run needs (`train_state.json`). Written
+/// last after every epoch, so it only ever names completed epochs; the checksums tie it to the
+/// `last.*` files of the same epoch.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct TrainState {
+    config: TrainConfig,
+    epochs_done: usize,
+    /// The learning rate of the next epoch.
+    next_lr: f64,
+    best_epoch: Option<usize>,
+    best_val_rne: Option<f64>,
+    logs: Vec<EpochLog>,
+    weights_checksum: u64,
+    optimizer_checksum: u64,
+}
+
+const STATE_FILE: &str = "train_state.json";
+const LAST_WEIGHTS: &str = "last.safetensors";
+const LAST_OPTIMIZER: &str = "last.optim.bpk";
+
+/// The first field (in `config.json` order) where `new` differs from the run's `old`
+/// configuration, ignoring `epochs`.
+fn config_difference(old: &TrainConfig, new: &TrainConfig) -> Result<Option<String>, NnError> {
+    let (a, b) = (serde_json::to_value(old)?, serde_json::to_value(new)?);
+    let (Some(a), Some(b)) = (a.as_object(), b.as_object()) else {
+        return Ok(None);
+    };
+    for (key, va) in a {
+        if key == "epochs" {
+            continue;
+        }
+        let vb = b.get(key).unwrap_or(&serde_json::Value::Null);
+        if va != vb {
+            return Ok(Some(format!(
+                "`{key}` differs: the run has {va}, the new configuration {vb}"
+            )));
+        }
+    }
+    Ok(None)
+}
+
+/// Trains a model on `store`, writing `config.json`, `metrics.jsonl`, `metrics.csv`,
+/// `best.safetensors`, `last.safetensors`, `last.optim.bpk` and `train_state.json` into `out`.
 pub fn train(
     cfg: &TrainConfig,
     store: &Path,
     out: &Path,
     progress: &(dyn Fn(TrainProgress) + Sync),
 ) -> Result<TrainReport, NnError> {
+    train_with_options(cfg, store, out, &TrainOptions::default(), progress)
+}
+
+/// [`train`] with [`TrainOptions`] (resuming).
+pub fn train_with_options(
+    cfg: &TrainConfig,
+    store: &Path,
+    out: &Path,
+    options: &TrainOptions,
+    progress: &(dyn Fn(TrainProgress) + Sync),
+) -> Result<TrainReport, NnError> {
     cfg.validate()?;
+    crate::tune_allocator();
     std::fs::create_dir_all(out).map_err(|source| NnError::Io {
         path: out.to_owned(),
         source,
     })?;
+    let state_path = out.join(STATE_FILE);
+    let resumed: Option<TrainState> = if options.resume {
+        let text = std::fs::read_to_string(&state_path).map_err(|source| NnError::Io {
+            path: state_path.clone(),
+            source,
+        })?;
+        let state: TrainState = serde_json::from_str(&text)?;
+        if let Some(diff) = config_difference(&state.config, cfg)? {
+            return Err(NnError::Resume(format!("{}: {diff}", out.display())));
+        }
+        Some(state)
+    } else {
+        let _ = std::fs::remove_file(&state_path);
+        None
+    };
     checkpoint::write_json(&out.join("config.json"), cfg)?;
     let store = SampleStore::new(store);
     let train_set = load_split(&store, Split::Train, cfg.max_train_samples)?;
@@ -259,6 +342,7 @@ pub fn train(
         val = val_set.len(),
         model = ?cfg.model,
         supervision = %cfg.supervision,
+        resume_after = ?resumed.as_ref().map(|s| s.epochs_done),
         "training"
     );
 
@@ -272,13 +356,37 @@ pub fn train(
         .init();
     let params = MotionLabelParams::default();
     let log_path = out.join("metrics.jsonl");
-    let _ = std::fs::remove_file(&log_path);
+    let csv_path = out.join("metrics.csv");
     let best_path = out.join("best.safetensors");
+    let last_path = out.join(LAST_WEIGHTS);
+    let optim_path = out.join(LAST_OPTIMIZER);
     let mut best: Option<(usize, f64)> = None;
     let mut logs = Vec::new();
     let mut lr = cfg.lr;
+    let mut first_epoch = 0;
+    match resumed {
+        Some(state) => {
+            if checkpoint::file_checksum(&last_path)? != state.weights_checksum {
+                return Err(NnError::Resume(format!(
+                    "{} does not match {STATE_FILE} (interrupted while saving?)",
+                    last_path.display()
+                )));
+            }
+            checkpoint::load(&mut net, &last_path)?;
+            optim = checkpoint::load_optimizer(optim, &optim_path, state.optimizer_checksum)?;
+            best = state.best_epoch.map(|e| (e, state.best_val_rne.unwrap_or(f64::NAN)));
+            logs = state.logs;
+            lr = state.next_lr;
+            first_epoch = state.epochs_done;
+            tracing::info!(epochs_done = first_epoch, lr, "resuming");
+        }
+        None => {
+            let _ = std::fs::remove_file(&log_path);
+            let _ = std::fs::remove_file(&csv_path);
+        }
+    }
 
-    for epoch in 0..cfg.epochs {
+    for epoch in first_epoch..cfg.epochs {
         let t0 = Instant::now();
         if cfg.compat == Compat::Official {
             net = net.map(&mut BatchNormTraining(epoch == 0));
@@ -357,7 +465,9 @@ pub fn train(
             best = Some((epoch, val.map_or(f64::NAN, |v| v.rne)));
             checkpoint::save(&net, &best_path)?;
         }
-        checkpoint::save(&net, &out.join("last.safetensors"))?;
+        checkpoint::save(&net, &last_path)?;
+        let optimizer_checksum = checkpoint::save_optimizer(&optim, &optim_path)?;
+        let weights_checksum = checkpoint::file_checksum(&last_path)?;
         let log = EpochLog {
             epoch,
             lr,
@@ -367,11 +477,23 @@ pub fn train(
             best: is_best,
             seconds: t0.elapsed().as_secs_f64(),
         };
-        checkpoint::append_jsonl(&log_path, &log)?;
-        tracing::info!(epoch, loss = log.train.total, val_rne = ?val.map(|v| v.rne), "epoch done");
-        progress(TrainProgress::EpochEnd(log.clone()));
-        logs.push(log);
+        logs.push(log.clone());
+        checkpoint::write_jsonl(&log_path, &logs)?;
+        checkpoint::write_bytes(&csv_path, metrics_csv(&logs).as_bytes())?;
         lr *= cfg.lr_decay;
+        let state = TrainState {
+            config: cfg.clone(),
+            epochs_done: epoch + 1,
+            next_lr: lr,
+            best_epoch: best.map(|b| b.0),
+            best_val_rne: best.map(|b| b.1).filter(|v| v.is_finite()),
+            logs: logs.clone(),
+            weights_checksum,
+            optimizer_checksum,
+        };
+        checkpoint::write_json(&state_path, &state)?;
+        tracing::info!(epoch, loss = log.train.total, val_rne = ?val.map(|v| v.rne), "epoch done");
+        progress(TrainProgress::EpochEnd(log));
     }
     Ok(TrainReport {
         epochs: logs,
@@ -379,6 +501,43 @@ pub fn train(
         best_val_rne: best.map(|b| b.1).filter(|v| v.is_finite()),
         checkpoint: best_path,
     })
+}
+
+/// The header of `metrics.csv`.
+pub const METRICS_CSV_HEADER: &str = "epoch,lr,seconds,steps,loss_total,loss_chamfer,loss_smooth,loss_radial,\
+loss_ego,loss_seg,loss_opt,loss_mot,val_epe,val_acc_s,val_acc_r,val_rne,best";
+
+/// `metrics.csv`: one row per epoch; empty cells where a loss term is unused or there is no
+/// validation split.
+pub fn metrics_csv(logs: &[EpochLog]) -> String {
+    let opt = |v: Option<f32>| v.map_or_else(String::new, |v| v.to_string());
+    let mut text = String::from(METRICS_CSV_HEADER);
+    text.push('\n');
+    for l in logs {
+        let t = &l.train;
+        let val = l.val.map_or_else(
+            || ",,,".to_string(),
+            |v| format!("{},{},{},{}", v.epe, v.acc_s, v.acc_r, v.rne),
+        );
+        text.push_str(&format!(
+            "{},{},{:.3},{},{},{},{},{},{},{},{},{},{},{}\n",
+            l.epoch,
+            l.lr,
+            l.seconds,
+            l.steps,
+            t.total,
+            t.chamfer,
+            t.smooth,
+            t.radial,
+            opt(t.ego),
+            opt(t.seg),
+            opt(t.opt),
+            opt(t.mot),
+            val,
+            l.best
+        ));
+    }
+    text
 }
 
 fn interval(s: &Sample, compat: Compat) -> f32 {

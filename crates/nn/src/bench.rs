@@ -1,0 +1,287 @@
+//! Timing of one training step (neighbours + forward + backward + Adam, batch `B`) and of
+//! batch-1 inference, in the factorised and the direct (unfactorised first layer) formulation,
+//! on random clouds. All times are medians over `iters` runs after `warmup` runs.
+//!
+//! Achieved GFLOP/s are computed from the network's multiply–accumulate count per frame pair
+//! ([`macs_per_pair`], counted analytically from the layer shapes of the factorised form; a
+//! training step counts 3× the forward work).
+
+use std::time::Instant;
+
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::batch::pair_input;
+use crate::error::NnError;
+use crate::model::{ForwardOptions, ModelConfig, ModelKind, Network, SizePreset};
+
+/// What to time.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BenchConfig {
+    pub size: SizePreset,
+    /// Points per cloud (N = M).
+    pub points: usize,
+    /// Training batch size (inference always runs batch 1).
+    pub batch: usize,
+    /// Timed runs per measurement (inference runs 4× as many).
+    pub iters: usize,
+    /// Untimed runs before each measurement.
+    pub warmup: usize,
+    pub model: ModelKind,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        Self {
+            size: SizePreset::Paper,
+            points: 256,
+            batch: 16,
+            iters: 5,
+            warmup: 1,
+            model: ModelKind::Cmflow,
+        }
+    }
+}
+
+/// Medians of one benchmark run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct BenchReport {
+    pub size: SizePreset,
+    pub model: ModelKind,
+    pub points: usize,
+    pub batch: usize,
+    pub iters: usize,
+    /// Rayon worker threads (the flex backend and the neighbour search use them).
+    pub threads: usize,
+    /// Batch-1 inference, factorised (the default path), ms per frame pair.
+    pub infer_ms: f64,
+    /// Training step at `batch`, factorised, ms.
+    pub train_step_ms: f64,
+    pub infer_direct_ms: f64,
+    pub train_step_direct_ms: f64,
+    /// Multiply–accumulates of one forward pass per frame pair (factorised form).
+    pub macs_per_pair: u64,
+    /// Achieved GFLOP/s (2 FLOP per MAC) of the factorised inference.
+    pub infer_gflops: f64,
+    /// Achieved GFLOP/s of the factorised training step (forward work × 3).
+    pub train_gflops: f64,
+    pub trainable_params: usize,
+}
+
+fn cloud(rng: &mut ChaCha8Rng, n: usize) -> Vec<[f32; 5]> {
+    (0..n)
+        .map(|_| {
+            [
+                rng.random_range(1.0..60.0),
+                rng.random_range(-25.0..25.0),
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-20.0..20.0),
+                rng.random_range(-5.0..5.0),
+            ]
+        })
+        .collect()
+}
+
+/// The median (upper median for even counts); NaN when empty.
+pub fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn chain(widths: &[usize]) -> u64 {
+    widths.windows(2).map(|w| (w[0] * w[1]) as u64).sum()
+}
+
+/// Multiply–accumulates of one encoder on a cloud of `n` points (factorised first layer).
+fn encoder_macs(cfg: &ModelConfig, n: u64, c_in: usize, mlp: &[usize], mlp2: &[usize]) -> u64 {
+    let c0 = mlp[0];
+    let mut post = vec![mlp[mlp.len() - 1]];
+    post.extend_from_slice(mlp2);
+    cfg.ks
+        .iter()
+        .map(|&k| {
+            let per_point = ((3 + c_in) * c0 + 3 * c0) as u64 + chain(&post);
+            n * per_point + n * k as u64 * chain(mlp)
+        })
+        .sum()
+}
+
+fn encoder_out(cfg: &ModelConfig, mlp: &[usize], mlp2: &[usize]) -> usize {
+    cfg.ks.len() * mlp2.last().copied().unwrap_or(mlp[mlp.len() - 1])
+}
+
+/// Multiply–accumulates of one forward pass on a pair of `n`-point clouds, counted from the
+/// layer shapes with the first layers of the grouped MLPs factorised (per point, not per
+/// neighbour), every one of the k neighbour slots counted and the global-feature columns
+/// counted per point. The default path does less than this (padded repeats of the ball query and
+/// the repeated global columns are skipped), so the GFLOP/s derived from it are *effective*
+/// rates of the network's layer shapes. Neighbour search, batch norm, activations, reductions
+/// and the Kabsch head are not counted.
+pub fn macs_per_pair(cfg: &ModelConfig, n: usize) -> u64 {
+    let n = n as u64;
+    let enc1 = 2 * encoder_macs(cfg, n, cfg.in_features, &cfg.enc1_mlp, &cfg.enc1_mlp2);
+    let f = 2 * encoder_out(cfg, &cfg.enc1_mlp, &cfg.enc1_mlp2);
+    let c0 = cfg.cost_mlp[0];
+    let c = cfg.cost_mlp[cfg.cost_mlp.len() - 1];
+    let kc = cfg.k_cost as u64;
+    let mut wn = vec![3];
+    wn.extend_from_slice(&cfg.weight_net);
+    wn.push(c);
+    // u and v (per point of each cloud), the rest of the MLP per (point, neighbour), two
+    // WeightNets per (point, neighbour).
+    let cost = 2 * n * ((f + 3) * c0) as u64 + n * kc * (chain(&cfg.cost_mlp) + 2 * chain(&wn));
+    let e0 = cfg.in_features + f + c;
+    let enc2 = encoder_macs(cfg, n, e0, &cfg.enc2_mlp, &cfg.enc2_mlp2);
+    let p = encoder_out(cfg, &cfg.enc2_mlp, &cfg.enc2_mlp2);
+    let mut head = vec![2 * p];
+    head.extend_from_slice(&cfg.head_mlp);
+    let flow_head = n * (chain(&head) + (cfg.head_mlp[cfg.head_mlp.len() - 1] * 3) as u64);
+    let motion_head = if cfg.kind == ModelKind::Raflow {
+        0
+    } else {
+        n * (chain(&head) + cfg.head_mlp[cfg.head_mlp.len() - 1] as u64)
+    };
+    let gru = if cfg.kind == ModelKind::CmflowT {
+        (2 * p * 3 * p) as u64
+    } else {
+        0
+    };
+    enc1 + cost + enc2 + flow_head + motion_head + gru
+}
+
+fn train_loss(out: crate::model::Output) -> Tensor<1> {
+    let mut loss = out.flow.square().mean();
+    if let Some(p) = out.static_prob {
+        loss = loss + p.mean();
+    }
+    loss
+}
+
+/// Times `cfg`; `progress` receives a line per finished measurement.
+pub fn run_bench(cfg: &BenchConfig, progress: &dyn Fn(&str)) -> Result<BenchReport, NnError> {
+    if cfg.points == 0 || cfg.batch == 0 || cfg.iters == 0 {
+        return Err(NnError::Config("bench: points, batch and iters must be ≥ 1".into()));
+    }
+    crate::tune_allocator();
+    let mcfg = ModelConfig::new(cfg.model, cfg.size);
+    let spec = mcfg.neighbor_spec();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let c1: Vec<Vec<[f32; 5]>> = (0..cfg.batch).map(|_| cloud(&mut rng, cfg.points)).collect();
+    let c2: Vec<Vec<[f32; 5]>> = (0..cfg.batch).map(|_| cloud(&mut rng, cfg.points)).collect();
+    let r1: Vec<&[[f32; 5]]> = c1.iter().map(Vec::as_slice).collect();
+    let r2: Vec<&[[f32; 5]]> = c2.iter().map(Vec::as_slice).collect();
+    let dts = vec![0.1f32; cfg.batch];
+
+    let base = Device::flex();
+    let ad = base.clone().autodiff();
+    let mut train_ms = [0.0f64; 2];
+    let mut infer_ms = [0.0f64; 2];
+    let mut params = 0;
+    for (d, direct) in [false, true].into_iter().enumerate() {
+        let name = if direct { "direct" } else { "factorised" };
+        let opts = ForwardOptions {
+            direct,
+            ..Default::default()
+        };
+        // Training step: neighbours + forward + backward + Adam.
+        let mut net: Network = mcfg.init(1, &ad);
+        params = crate::model::trainable_params(&net);
+        let mut optim = AdamConfig::new().init();
+        let mut times = Vec::new();
+        for it in 0..cfg.warmup + cfg.iters {
+            let t0 = Instant::now();
+            let x = pair_input(&r1, &r2, &dts, &spec, &ad)?;
+            let loss = train_loss(net.forward(&mcfg, &x, &opts));
+            let grads = GradientsParams::from_grads(loss.backward(), &net);
+            net = optim.step(1e-3, net, grads);
+            // Wait for the update (flex is eager, but be explicit).
+            let _ = net.flow_head.out.weight.val().into_data();
+            if it >= cfg.warmup {
+                times.push(t0.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        train_ms[d] = median(times);
+        progress(&format!(
+            "{:?} {name}: train step (B={}, N={}) {:.1} ms",
+            cfg.size, cfg.batch, cfg.points, train_ms[d]
+        ));
+        // Inference, batch 1, eval-mode batch norm.
+        let model = net.valid();
+        let mut times = Vec::new();
+        for it in 0..cfg.warmup + 4 * cfg.iters {
+            let t0 = Instant::now();
+            let x = pair_input(&r1[..1], &r2[..1], &dts[..1], &spec, &base)?;
+            let out = model.forward(&mcfg, &x, &opts);
+            let _ = out.flow.into_data();
+            if it >= cfg.warmup {
+                times.push(t0.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        infer_ms[d] = median(times);
+        progress(&format!(
+            "{:?} {name}: inference (B=1, N={}) {:.1} ms",
+            cfg.size, cfg.points, infer_ms[d]
+        ));
+    }
+    let macs = macs_per_pair(&mcfg, cfg.points);
+    let gflop = 2.0 * macs as f64 * 1e-9;
+    Ok(BenchReport {
+        size: cfg.size,
+        model: cfg.model,
+        points: cfg.points,
+        batch: cfg.batch,
+        iters: cfg.iters,
+        threads: rayon::current_num_threads(),
+        infer_ms: infer_ms[0],
+        train_step_ms: train_ms[0],
+        infer_direct_ms: infer_ms[1],
+        train_step_direct_ms: train_ms[1],
+        macs_per_pair: macs,
+        infer_gflops: gflop / (infer_ms[0] * 1e-3),
+        train_gflops: 3.0 * gflop * cfg.batch as f64 / (train_ms[0] * 1e-3),
+        trainable_params: params,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mac_count_of_paper_cmflow() {
+        let cfg = ModelConfig::new(ModelKind::Cmflow, SizePreset::Paper);
+        let n = 256u64;
+        // Encoder 2 by hand: per scale, the per-point first layer (1030 + 3)·512, the
+        // per-neighbour 512·256 + 256·64, and the per-point mlp2 3·64·64.
+        let enc2: u64 = [4u64, 8, 16, 32]
+            .iter()
+            .map(|&k| n * (1033 * 512 + 3 * 64 * 64) + n * k * (512 * 256 + 256 * 64))
+            .sum();
+        let m = macs_per_pair(&cfg, 256);
+        assert!(m > enc2 && m < 2 * enc2, "{m} vs enc2 {enc2}");
+        // The cost volume's two 512×512 layers over 8 neighbours.
+        assert!(m - enc2 > n * 8 * 2 * 512 * 512);
+    }
+
+    #[test]
+    fn small_bench_runs() {
+        let cfg = BenchConfig {
+            size: SizePreset::Small,
+            points: 32,
+            batch: 2,
+            iters: 1,
+            warmup: 0,
+            model: ModelKind::Cmflow,
+        };
+        let r = run_bench(&cfg, &|_| {}).unwrap();
+        assert!(r.infer_ms > 0.0 && r.train_step_ms > 0.0 && r.infer_direct_ms > 0.0);
+        assert!(r.infer_gflops.is_finite() && r.train_gflops > 0.0);
+        assert!(serde_json::to_string(&r).unwrap().contains("\"infer_ms\""));
+    }
+}
