@@ -32,6 +32,16 @@ enum Command {
     Inspect(commands::inspect::Args),
     /// Train CMFlow, CMFlow(T) or RaFlow on a sample store (best-on-val checkpoint).
     Train(commands::train::Args),
+    /// Score a trained model on a split of a sample store (the paper's metrics, odometry).
+    Eval(commands::eval::Args),
+    /// Score a non-learned baseline (ICP, or the recorded ego motion) like a model.
+    Baseline(commands::baseline::Args),
+    /// Radar-only inference on one clip of a log: flow, motion mask, ego motion, trajectory.
+    Infer(commands::infer::Args),
+    /// Pictures of a model's predictions: bird's-eye flow, motion vs truth, points on the image.
+    Viz(commands::viz::Args),
+    /// Time the network: inference per pair and one training step, factorised vs direct.
+    Bench(commands::bench::Args),
     /// Track 3D detections of one sequence (AB3DMOT-class tracker); KITTI tracking output.
     Track(commands::track::Args),
     /// Dense optical flow between two images (pure-Rust DIS + variational refinement).
@@ -52,6 +62,11 @@ fn main() -> std::process::ExitCode {
         Command::Prepare(args) => commands::prepare::run(args),
         Command::Inspect(args) => commands::inspect::run(args),
         Command::Train(args) => commands::train::run(args),
+        Command::Eval(args) => commands::eval::run(args),
+        Command::Baseline(args) => commands::baseline::run(args),
+        Command::Infer(args) => commands::infer::run(args),
+        Command::Viz(args) => commands::viz::run(args),
+        Command::Bench(args) => commands::bench::run(args),
         Command::Track(args) => commands::track::run(args),
         Command::Optflow(args) => commands::optflow::run(args),
     };

@@ -8,6 +8,19 @@ fn cmflow(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_cmflow")).args(args).output().unwrap()
 }
 
+fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let target = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            copy_dir(&entry.path(), &target);
+        } else {
+            std::fs::copy(entry.path(), target).unwrap();
+        }
+    }
+}
+
 #[test]
 fn prepare_then_inspect() {
     let dir = tempfile::tempdir().unwrap();
@@ -70,7 +83,17 @@ fn errors_are_reported_without_panicking() {
 fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("demo");
-    let run = || cmflow(&["demo", "--preset", "tiny", "--out", out.to_str().unwrap()]);
+    let run = || {
+        cmflow(&[
+            "demo",
+            "--preset",
+            "tiny",
+            "--epochs",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
     let first = run();
     let stdout = String::from_utf8_lossy(&first.stdout);
     assert!(
@@ -81,19 +104,119 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     assert!(stdout.contains("Pseudo-label quality"), "{stdout}");
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(
-        report.contains("## Sample store") && report.contains("![BEV](pictures/bev_"),
+        report.contains("## Test split results") && report.contains("## Sample store"),
         "{report}"
     );
-    for line in report.lines().filter(|l| l.starts_with("![")) {
-        let file = line.split('(').nth(1).unwrap().trim_end_matches(')');
+    // The results table parses and has one finite EPE per method.
+    let table = cmflow_eval::parse_markdown_table(&report);
+    let methods: Vec<&str> = table[1..].iter().map(|row| row[0].as_str()).collect();
+    assert_eq!(
+        methods,
+        ["CMFlow (o,l,c)", "RaFlow", "ICP", "ego-motion oracle"],
+        "{report}"
+    );
+    assert!(table[0][1].starts_with("EPE"), "{:?}", table[0]);
+    for row in &table[1..] {
+        let epe: f64 = row[1].parse().unwrap();
+        assert!(epe.is_finite() && epe >= 0.0, "{row:?}");
+    }
+    let pictures: Vec<&str> = report
+        .lines()
+        .filter(|l| l.starts_with("!["))
+        .map(|l| l.split('(').nth(1).unwrap().trim_end_matches(')'))
+        .collect();
+    assert!(
+        pictures.iter().any(|p| p.contains("loss")) && pictures.iter().any(|p| p.contains("cmflow_")),
+        "{pictures:?}"
+    );
+    for file in pictures {
         assert!(out.join(file).is_file(), "{file} referenced but missing");
     }
     let second = run();
     let stdout = String::from_utf8_lossy(&second.stdout);
     assert!(
-        stdout.contains("reusing the simulated log") && stdout.contains("0 samples written"),
+        stdout.contains("reusing the simulated log")
+            && stdout.contains("0 samples written")
+            && stdout.contains("reusing the trained"),
         "{stdout}"
     );
+
+    // The demo's model scores with `eval`, its baseline with `baseline`, pictures with `viz`.
+    let store = out.join("store");
+    let model = out.join("runs").join("cmflow");
+    let json = dir.path().join("eval.json");
+    let evaluated = cmflow(&[
+        "eval",
+        "--run",
+        model.to_str().unwrap(),
+        "--store",
+        store.to_str().unwrap(),
+        "--json",
+        json.to_str().unwrap(),
+        "--per-frame",
+        dir.path().join("frames.csv").to_str().unwrap(),
+    ]);
+    assert!(
+        evaluated.status.success(),
+        "{}",
+        String::from_utf8_lossy(&evaluated.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(summary["summary"]["epe"].as_f64().unwrap().is_finite());
+    let frames = std::fs::read_to_string(dir.path().join("frames.csv")).unwrap();
+    assert_eq!(
+        frames.lines().count() as u64,
+        summary["summary"]["counts"]["frames"].as_u64().unwrap() + 1
+    );
+    let icp = cmflow(&["baseline", "icp", "--store", store.to_str().unwrap()]);
+    assert!(icp.status.success(), "{}", String::from_utf8_lossy(&icp.stderr));
+    assert!(String::from_utf8_lossy(&icp.stdout).contains("| ICP |"));
+    let pictures = dir.path().join("viz");
+    let drawn = cmflow(&[
+        "viz",
+        "--run",
+        model.to_str().unwrap(),
+        "--store",
+        store.to_str().unwrap(),
+        "--all",
+        "--out",
+        pictures.to_str().unwrap(),
+    ]);
+    assert!(drawn.status.success(), "{}", String::from_utf8_lossy(&drawn.stderr));
+    assert!(std::fs::read_dir(&pictures).unwrap().count() > 0);
+
+    // Radar-only inference: a copy of the log with nothing but radar/ and the clip list.
+    let radar_only = dir.path().join("radar_only");
+    copy_dir(&out.join("sim").join("radar"), &radar_only.join("radar"));
+    std::fs::copy(out.join("sim").join("splits.toml"), radar_only.join("splits.toml")).unwrap();
+    let clips = std::fs::read_to_string(radar_only.join("splits.toml")).unwrap();
+    let clip = clips
+        .lines()
+        .find_map(|l| l.split_once(" = {").map(|(name, _)| name.trim()))
+        .unwrap();
+    let inferred_dir = dir.path().join("infer");
+    let inferred = cmflow(&[
+        "infer",
+        "--checkpoint",
+        model.join("best.safetensors").to_str().unwrap(),
+        "--root",
+        radar_only.to_str().unwrap(),
+        "--clip",
+        clip,
+        "--out",
+        inferred_dir.to_str().unwrap(),
+    ]);
+    assert!(
+        inferred.status.success(),
+        "{}",
+        String::from_utf8_lossy(&inferred.stderr)
+    );
+    let lines = std::fs::read_to_string(inferred_dir.join("predictions.jsonl")).unwrap();
+    let pairs = lines.lines().count();
+    assert!(pairs > 0);
+    let trajectory = std::fs::read_to_string(inferred_dir.join("trajectory.csv")).unwrap();
+    assert_eq!(trajectory.lines().count(), pairs + 2, "header + one pose per frame");
+    assert_eq!(std::fs::read_dir(inferred_dir.join("pairs")).unwrap().count(), pairs);
 
     // The store trains with every cue (odometer, LiDAR, camera).
     let run_dir = dir.path().join("run");
@@ -119,10 +242,55 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     );
     assert!(stdout.contains("epoch   0") && stdout.contains("val RNE"), "{stdout}");
     assert!(run_dir.join("best.safetensors").is_file() && run_dir.join("config.json").is_file());
+    assert!(run_dir.join("metrics.csv").is_file() && run_dir.join("loss.png").is_file());
+    // --resume with more epochs continues the run from its last epoch.
+    let resumed = cmflow(&[
+        "train",
+        "--store",
+        store.to_str().unwrap(),
+        "--out",
+        run_dir.to_str().unwrap(),
+        "--size",
+        "small",
+        "--epochs",
+        "2",
+        "--supervision",
+        "o,l,c",
+        "--resume",
+    ]);
+    let stdout = String::from_utf8_lossy(&resumed.stdout);
+    assert!(
+        resumed.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&resumed.stderr)
+    );
+    assert!(
+        stdout.contains("epoch   1") && !stdout.contains("epoch   0"),
+        "{stdout}"
+    );
     // The optical-flow loss projects with the store's own camera: the tiny preset's image is
     // scaled by 1/8, and so is its focal length.
     let config: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run_dir.join("config.json")).unwrap()).unwrap();
     let fx = config["camera"]["fx"].as_f64().unwrap();
     assert!((fx - 1495.468642 / 8.0).abs() < 1.0, "fx = {fx}");
+}
+
+#[test]
+fn bench_prints_one_json_object_with_the_documented_keys() {
+    let out = cmflow(&[
+        "bench", "--size", "small", "--points", "32", "--batch", "2", "--iters", "1", "--warmup", "0", "--json",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in [
+        "infer_ms",
+        "train_step_ms",
+        "infer_direct_ms",
+        "train_step_direct_ms",
+        "threads",
+    ] {
+        let v = report[key].as_f64().unwrap_or(f64::NAN);
+        assert!(v.is_finite() && v > 0.0, "{key} = {v}");
+    }
 }

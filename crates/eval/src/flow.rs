@@ -161,25 +161,27 @@ pub struct ThreeWayEpe {
 }
 
 /// The three-way class of each point: 0 background, 1 foreground-static, 2 foreground-dynamic.
-fn three_way_class(gt_flow: &[f32; 3], fg: u8, dt: f64) -> usize {
+/// Speed is the object's own motion (the ego-compensated flow over `dt`), as in Argoverse 2.
+fn three_way_class(object_flow: &[f32; 3], fg: u8, dt: f64) -> usize {
     if fg == 0 {
         return 0;
     }
-    let speed = gt_flow.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>().sqrt() / dt;
+    let speed = object_flow.iter().map(|v| f64::from(*v).powi(2)).sum::<f64>().sqrt() / dt;
     if speed < DYNAMIC_SPEED_MPS { 1 } else { 2 }
 }
 
-/// Three-way EPE from per-point errors `epe`, the ground-truth flow, the in-box mask and the
-/// frame interval `dt` (s) (speed = ‖gt flow‖ / dt). Panics on a length mismatch, an empty
-/// frame or a non-positive `dt`.
-pub fn three_way_epe(epe: &[f64], gt_flow: &[[f32; 3]], gt_fg: &[u8], dt: f64) -> ThreeWayEpe {
+/// Three-way EPE from per-point errors `epe`, the ground-truth object flow (scene flow minus
+/// the ego motion's rigid flow), the in-box mask and the frame interval `dt` (s) (speed =
+/// ‖object flow‖ / dt). Panics on a length mismatch, an empty frame or a non-positive `dt`
+/// (callers validate first, as [`crate::evaluate_frame`] does).
+pub fn three_way_epe(epe: &[f64], object_flow: &[[f32; 3]], gt_fg: &[u8], dt: f64) -> ThreeWayEpe {
     assert!(!epe.is_empty(), "three-way EPE of an empty frame");
-    assert_eq!(epe.len(), gt_flow.len(), "epe and gt_flow differ in length");
+    assert_eq!(epe.len(), object_flow.len(), "epe and object_flow differ in length");
     assert_eq!(epe.len(), gt_fg.len(), "epe and gt_fg differ in length");
     assert!(dt > 0.0, "dt must be positive");
     let mut sum = [0.0f64; 3];
     let mut count = [0usize; 3];
-    for ((e, f), fg) in epe.iter().zip(gt_flow).zip(gt_fg) {
+    for ((e, f), fg) in epe.iter().zip(object_flow).zip(gt_fg) {
         let c = three_way_class(f, *fg, dt);
         sum[c] += e;
         count[c] += 1;

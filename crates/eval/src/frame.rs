@@ -211,9 +211,16 @@ pub fn evaluate_frame(id: &str, input: &FrameInput) -> Result<FrameMetrics, Eval
     if pred_t.is_some() && !input.ego_trusted {
         tracing::debug!("frame {id}: pose was filled; ego motion excluded from RTE/RAE");
     }
-    let three = input
-        .gt_fg
-        .map(|fg| three_way_epe(&errors.epe, input.gt_flow, fg, input.dt));
+    let three = input.gt_fg.map(|fg| {
+        let rigid = crate::baseline::rigid_flow(input.points, &input.gt_transform);
+        let object_flow: Vec<[f32; 3]> = input
+            .gt_flow
+            .iter()
+            .zip(&rigid)
+            .map(|(g, r)| [g[0] - r[0], g[1] - r[1], g[2] - r[2]])
+            .collect();
+        three_way_epe(&errors.epe, &object_flow, fg, input.dt)
+    });
     Ok(FrameMetrics {
         id: id.to_owned(),
         n_points: errors.len(),

@@ -43,6 +43,21 @@ fn sample(pose_filled: bool) -> Sample {
 }
 
 #[test]
+fn three_way_classes_use_the_object_motion_not_the_ego_motion() {
+    // Points 3 and 17 move (0.4 m in 0.1 s); points 0–5 are inside boxes: 0, 1, 2, 4, 5 are a
+    // parked object (its flow is the ego's 1 m per frame, yet it is foreground-static).
+    let mut s = sample(false);
+    let mut fg = vec![0u8; s.pc1.len()];
+    fg[..6].fill(1);
+    fg[17] = 1;
+    s.gt_fg = Some(fg);
+    let m = evaluate_sample(&s, &ego_oracle(&s)).unwrap();
+    assert_eq!((m.n_bs, m.n_fs, m.n_fd), (Some(33), Some(5), Some(2)));
+    assert!(m.epe_bs.unwrap() < 1e-6 && m.epe_fs.unwrap() < 1e-6);
+    assert!((m.epe_fd.unwrap() - 0.4).abs() < 1e-5);
+}
+
+#[test]
 fn oracle_is_exact_on_static_points() {
     let s = sample(false);
     let m = evaluate_sample(&s, &ego_oracle(&s)).unwrap();

@@ -142,3 +142,51 @@ mod tests {
         assert!(Canvas::from_rgb(2, 2, vec![0; 11]).is_err());
     }
 }
+
+/// Places pictures side by side, each scaled to `height` pixels (aspect kept), separated by a
+/// 4-pixel gap of `background`.
+pub fn hstack(panels: &[Canvas], height: u32, background: Color) -> Canvas {
+    let height = height.max(1);
+    let scaled: Vec<image::RgbImage> = panels
+        .iter()
+        .filter_map(|c| image::RgbImage::from_raw(c.width(), c.height(), c.rgb().to_vec()))
+        .map(|img| {
+            let w = (f64::from(img.width()) * f64::from(height) / f64::from(img.height().max(1)))
+                .round()
+                .max(1.0) as u32;
+            image::imageops::resize(&img, w, height, image::imageops::FilterType::Triangle)
+        })
+        .collect();
+    const GAP: u32 = 4;
+    let width = scaled
+        .iter()
+        .map(|i| i.width() + GAP)
+        .sum::<u32>()
+        .saturating_sub(GAP)
+        .max(1);
+    let mut out = Canvas::new(width, height, background);
+    let mut x0 = 0i64;
+    for img in &scaled {
+        for (x, y, p) in img.enumerate_pixels() {
+            out.set(x0 + i64::from(x), i64::from(y), p.0);
+        }
+        x0 += i64::from(img.width() + GAP);
+    }
+    out
+}
+
+#[cfg(test)]
+mod hstack_tests {
+    use super::*;
+
+    #[test]
+    fn panels_are_scaled_to_one_height_and_placed_left_to_right() {
+        let a = Canvas::new(10, 10, [255, 0, 0]);
+        let b = Canvas::new(20, 5, [0, 0, 255]);
+        let s = hstack(&[a, b], 20, [0, 0, 0]);
+        assert_eq!((s.width(), s.height()), (20 + 4 + 80, 20));
+        assert_eq!(s.get(5, 10), Some([255, 0, 0]));
+        assert_eq!(s.get(22, 10), Some([0, 0, 0]));
+        assert_eq!(s.get(60, 10), Some([0, 0, 255]));
+    }
+}

@@ -1,6 +1,6 @@
 //! Pictures for cmflow, written as PNG: a bird's-eye-view (BEV) scatter of points with
 //! per-point colours and optional arrows, the Middlebury optical-flow colour wheel, and
-//! points drawn over a camera image.
+//! points drawn over a camera image, and line plots (loss curves, trajectories).
 //!
 //! Drawing is done on a plain RGB [`Canvas`] with a few primitives (pixels, lines, discs),
 //! which keeps this crate free of font and plotting dependencies. Every PNG is written
@@ -11,12 +11,14 @@ mod canvas;
 mod colors;
 mod flow_wheel;
 mod overlay;
+mod plot;
 
 pub use bev::{Arrow, BevPoint, BevView, bev_scatter};
-pub use canvas::Canvas;
+pub use canvas::{Canvas, hstack};
 pub use colors::{Color, heat_color, palette};
 pub use flow_wheel::{flow_color, flow_to_rgb};
 pub use overlay::{ImagePoint, overlay_points};
+pub use plot::{PlotSpec, Series, line_plot};
 
 use std::path::{Path, PathBuf};
 

@@ -1,10 +1,17 @@
+pub mod baseline;
+pub mod bench;
+pub mod curves;
 pub mod demo;
+pub mod eval;
+pub mod infer;
 pub mod inspect;
 pub mod optflow;
 pub mod prepare;
+pub mod scoring;
 pub mod simulate;
 pub mod track;
 pub mod train;
+pub mod viz;
 
 use std::path::Path;
 

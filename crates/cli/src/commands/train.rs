@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use cmflow_nn::loss::{CameraModel, Supervision};
-use cmflow_nn::train::{TrainConfig, TrainProgress, train};
+use cmflow_nn::train::{TrainConfig, TrainOptions, TrainProgress, train_with_options};
 use cmflow_nn::{ModelKind, SizePreset};
 
 use crate::logging;
@@ -13,7 +13,7 @@ pub struct Args {
     /// Sample store made by `cmflow prepare` (train split; val split for model selection).
     #[arg(long)]
     store: PathBuf,
-    /// Run folder: best.safetensors, last.safetensors, config.json, metrics.jsonl.
+    /// Run folder: best.safetensors, last.safetensors, config.json, metrics.jsonl/.csv, loss.png.
     #[arg(long)]
     out: PathBuf,
     /// Training config (TOML, keys of `TrainConfig`); the flags below override it.
@@ -34,12 +34,16 @@ pub struct Args {
     batch_size: Option<usize>,
     #[arg(long)]
     seed: Option<u64>,
+    /// Continue the run in --out after its last finished epoch (a killed run, or more epochs
+    /// with --epochs); it reaches the same weights as an uninterrupted run.
+    #[arg(long)]
+    resume: bool,
 }
 
 /// The camera model of the store's source log (the radar calibration of its first train
 /// frame), so that the optical-flow loss projects with the intrinsics the flow was computed
 /// in (the simulator scales P2 with its image size). `None` when the source is not readable.
-fn store_camera(store: &std::path::Path) -> Option<CameraModel> {
+pub fn store_camera(store: &std::path::Path) -> Option<CameraModel> {
     let manifest = cmflow_samples::SampleStore::new(store)
         .read_manifest(cmflow_vod::Split::Train)
         .ok()?;
@@ -53,6 +57,72 @@ fn store_camera(store: &std::path::Path) -> Option<CameraModel> {
         cy: calib.p2[(1, 2)],
         camera_from_radar: calib.rect_from_sensor().to_row_major(),
     })
+}
+
+/// A progress bar per epoch and one summary line when it ends (shared by `train` and `demo`).
+pub struct EpochPrinter {
+    label: String,
+    bar: std::sync::Mutex<Option<indicatif::ProgressBar>>,
+}
+
+impl EpochPrinter {
+    /// `label` prefixes the bar and the lines (empty for a single run).
+    pub fn new(label: &str) -> Self {
+        Self {
+            label: if label.is_empty() {
+                String::new()
+            } else {
+                format!("{label} ")
+            },
+            bar: std::sync::Mutex::new(None),
+        }
+    }
+
+    pub fn handle(&self, event: TrainProgress) {
+        let Ok(mut bar) = self.bar.lock() else { return };
+        match event {
+            TrainProgress::EpochStart { epoch, steps } => {
+                *bar = Some(logging::progress_bar(
+                    steps as u64,
+                    &format!("{}epoch {epoch}", self.label),
+                ));
+            }
+            TrainProgress::Step { loss, .. } => {
+                if let Some(b) = bar.as_ref() {
+                    b.inc(1);
+                    b.set_message(format!("loss {:.4}", loss.total));
+                }
+            }
+            TrainProgress::EpochEnd(log) => {
+                logging::clear_progress();
+                *bar = None;
+                let val = log.val.map_or("no validation".into(), |v| {
+                    format!(
+                        "val EPE {:.4} m, AccS {:.3}, AccR {:.3}, RNE {:.4} m",
+                        v.epe, v.acc_s, v.acc_r, v.rne
+                    )
+                });
+                println!(
+                    "{}epoch {:>3}  lr {:.2e}  train loss {:.4}  {val}{}  ({:.1} s)",
+                    self.label,
+                    log.epoch,
+                    log.lr,
+                    log.train.total,
+                    if log.best { "  best" } else { "" },
+                    log.seconds
+                );
+            }
+        }
+    }
+}
+
+/// The paper's name of a model.
+pub fn model_name(kind: ModelKind) -> &'static str {
+    match kind {
+        ModelKind::Cmflow => "CMFlow",
+        ModelKind::CmflowT => "CMFlow(T)",
+        ModelKind::Raflow => "RaFlow",
+    }
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -93,42 +163,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(s) = args.seed {
         cfg.seed = s;
     }
-    let bar = std::sync::Mutex::new(None::<indicatif::ProgressBar>);
-    let on_progress = |event: TrainProgress| {
-        let Ok(mut bar) = bar.lock() else { return };
-        match event {
-            TrainProgress::EpochStart { epoch, steps } => {
-                *bar = Some(logging::progress_bar(steps as u64, &format!("epoch {epoch}")));
-            }
-            TrainProgress::Step { loss, .. } => {
-                if let Some(b) = bar.as_ref() {
-                    b.inc(1);
-                    b.set_message(format!("loss {:.4}", loss.total));
-                }
-            }
-            TrainProgress::EpochEnd(log) => {
-                logging::clear_progress();
-                *bar = None;
-                let val = log.val.map_or("no validation".into(), |v| {
-                    format!(
-                        "val EPE {:.4} m, AccS {:.3}, AccR {:.3}, RNE {:.4} m",
-                        v.epe, v.acc_s, v.acc_r, v.rne
-                    )
-                });
-                println!(
-                    "epoch {:>3}  lr {:.2e}  train loss {:.4}  {val}{}  ({:.1} s)",
-                    log.epoch,
-                    log.lr,
-                    log.train.total,
-                    if log.best { "  best" } else { "" },
-                    log.seconds
-                );
-            }
-        }
-    };
-    let report = train(&cfg, &args.store, &args.out, &on_progress);
+    let printer = EpochPrinter::new("");
+    let on_progress = |event| printer.handle(event);
+    let options = TrainOptions { resume: args.resume };
+    let report = train_with_options(&cfg, &args.store, &args.out, &options, &on_progress);
     logging::clear_progress();
     let report = report.with_context(|| format!("train on {}", args.store.display()))?;
+    let (loss_png, val_png) = (args.out.join("loss.png"), args.out.join("val_epe.png"));
+    super::curves::write_curves(&[(model_name(cfg.model), &report.epochs)], &loss_png, &val_png)?;
+    println!("loss curves: {} and {}", loss_png.display(), val_png.display());
     match (report.best_epoch, report.best_val_rne) {
         (Some(epoch), Some(rne)) => println!(
             "best checkpoint {} (epoch {epoch}, val RNE {rne:.4} m)",

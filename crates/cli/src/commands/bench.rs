@@ -1,0 +1,71 @@
+//! `cmflow bench`: inference and training-step time of the network on random clouds, for the
+//! factorised and the direct (unfactorised) formulation in the same run (medians).
+
+use cmflow_nn::bench::{BenchConfig, run_bench};
+use cmflow_nn::{ModelKind, SizePreset};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// paper (SPEC's widths) or small.
+    #[arg(long, default_value = "paper")]
+    size: SizePreset,
+    /// cmflow, cmflow-t or raflow.
+    #[arg(long, default_value = "cmflow")]
+    model: ModelKind,
+    /// Points per cloud.
+    #[arg(long, default_value_t = 256)]
+    points: usize,
+    /// Training batch size (inference is timed at batch 1).
+    #[arg(long, default_value_t = 16)]
+    batch: usize,
+    /// Timed iterations (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    iters: usize,
+    /// Untimed iterations first.
+    #[arg(long, default_value_t = 1)]
+    warmup: usize,
+    /// Print one JSON object instead of the table.
+    #[arg(long)]
+    json: bool,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let cfg = BenchConfig {
+        size: args.size,
+        points: args.points,
+        batch: args.batch,
+        iters: args.iters.max(1),
+        warmup: args.warmup,
+        model: args.model,
+    };
+    let quiet = args.json;
+    let report = run_bench(&cfg, &|msg: &str| {
+        if !quiet {
+            eprintln!("{msg}");
+        }
+    })?;
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+        return Ok(());
+    }
+    println!(
+        "{:?} {:?}, N = {}, {} threads, median of {} iterations",
+        report.model, report.size, report.points, report.threads, report.iters
+    );
+    println!("| | factorised | direct |\n| --- | ---: | ---: |");
+    println!(
+        "| inference, batch 1 [ms] | {:.1} | {:.1} |",
+        report.infer_ms, report.infer_direct_ms
+    );
+    println!(
+        "| training step, batch {} [ms] | {:.0} | {:.0} |",
+        report.batch, report.train_step_ms, report.train_step_direct_ms
+    );
+    println!(
+        "\n{:.2} GMAC per pair; achieved {:.1} GFLOP/s in inference, {:.1} GFLOP/s in training",
+        report.macs_per_pair as f64 / 1e9,
+        report.infer_gflops,
+        report.train_gflops
+    );
+    Ok(())
+}

@@ -1,0 +1,59 @@
+//! Loss curves of training runs, from each run's `metrics.jsonl`.
+
+use std::path::Path;
+
+use anyhow::Context;
+
+use cmflow_nn::train::EpochLog;
+use cmflow_viz::{PlotSpec, Series, line_plot};
+
+/// Reads a run's per-epoch log.
+pub fn read_log(run: &Path) -> anyhow::Result<Vec<EpochLog>> {
+    let path = run.join("metrics.jsonl");
+    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .enumerate()
+        .map(|(i, l)| serde_json::from_str(l).with_context(|| format!("{}: line {}", path.display(), i + 1)))
+        .collect()
+}
+
+fn with_markers(mut s: Series) -> Series {
+    s.markers = true;
+    s
+}
+
+/// Two pictures per set of runs: the training loss and the validation EPE per epoch.
+pub fn write_curves(runs: &[(&str, &[EpochLog])], loss_png: &Path, val_png: &Path) -> anyhow::Result<()> {
+    let loss: Vec<Series> = runs
+        .iter()
+        .map(|(name, log)| {
+            let points = log
+                .iter()
+                .map(|e| (e.epoch as f64 + 1.0, f64::from(e.train.total)))
+                .collect();
+            with_markers(Series::new(format!("{name} (train loss)"), points))
+        })
+        .collect();
+    line_plot(
+        loss_png,
+        &PlotSpec::new("Training loss per epoch", "epoch", "loss"),
+        &loss,
+    )?;
+    let val: Vec<Series> = runs
+        .iter()
+        .map(|(name, log)| {
+            let points = log
+                .iter()
+                .filter_map(|e| e.val.map(|v| (e.epoch as f64 + 1.0, v.epe)))
+                .collect();
+            with_markers(Series::new(format!("{name} (val EPE)"), points))
+        })
+        .collect();
+    line_plot(
+        val_png,
+        &PlotSpec::new("Validation end-point error per epoch", "epoch", "EPE [m]"),
+        &val,
+    )?;
+    Ok(())
+}

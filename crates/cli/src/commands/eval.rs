@@ -1,0 +1,110 @@
+//! `cmflow eval`: score a trained model on a split of a sample store (full clouds, batch 1,
+//! predicted mask; SPEC §5), with the paper's Table 1 layout, JSON, per-frame CSV and the
+//! long-term odometry of each clip.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+use cmflow_vod::Split;
+
+use super::scoring::{self, Method, Scored};
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// Training run folder (uses its best.safetensors).
+    #[arg(long, conflicts_with = "checkpoint", required_unless_present = "checkpoint")]
+    run: Option<PathBuf>,
+    /// A checkpoint file inside a training run folder (for example RUN/last.safetensors).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Sample store made by `cmflow prepare`.
+    #[arg(long)]
+    store: PathBuf,
+    #[arg(long, default_value = "test")]
+    split: Split,
+    #[command(flatten)]
+    outputs: Outputs,
+}
+
+/// Where the scores go besides the printed tables (shared with `baseline`).
+#[derive(clap::Args)]
+pub struct Outputs {
+    /// Write the summary (and every trajectory's metrics) as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write one CSV row of metrics per frame pair here.
+    #[arg(long)]
+    per_frame: Option<PathBuf>,
+    /// Write a trajectory picture per clip (predicted vs recorded odometry) into this folder.
+    #[arg(long)]
+    plots: Option<PathBuf>,
+}
+
+/// The run folder and checkpoint of `--run` / `--checkpoint`.
+fn model_method(run: Option<&Path>, checkpoint: Option<&Path>) -> anyhow::Result<(PathBuf, Option<PathBuf>)> {
+    match (run, checkpoint) {
+        (Some(run), _) => Ok((run.to_owned(), None)),
+        (None, Some(ck)) => Ok((scoring::run_of_checkpoint(ck)?, Some(ck.to_owned()))),
+        (None, None) => anyhow::bail!("give --run or --checkpoint"),
+    }
+}
+
+/// Writes the outputs every scoring command shares and prints the tables.
+pub fn report(
+    name: &str,
+    scored: &Scored,
+    samples: &[cmflow_samples::Sample],
+    outputs: &Outputs,
+) -> anyhow::Result<()> {
+    let (json, per_frame, plots) = (
+        outputs.json.as_deref(),
+        outputs.per_frame.as_deref(),
+        outputs.plots.as_deref(),
+    );
+    println!("{}", cmflow_eval::markdown_table(&[(name, &scored.summary)]));
+    println!(
+        "{} frame pairs, {:.1} ms per pair ({:.1} pairs/s)",
+        scored.frames.len(),
+        1e3 * scored.seconds_per_frame,
+        1.0 / scored.seconds_per_frame.max(1e-12)
+    );
+    let trajectories = scoring::clip_trajectories(samples, &scored.predictions)?;
+    if !trajectories.is_empty() {
+        println!("\nLong-term odometry (chained ego motion, no loop closure):\n");
+        println!("{}", scoring::trajectory_lines(&trajectories));
+    }
+    if let Some(dir) = plots {
+        for t in &trajectories {
+            let path = dir.join(format!("trajectory_{}.png", t.clip.replace('/', "_")));
+            scoring::plot_trajectory(&path, &t.clip, &[("recorded", &t.recorded), (name, &t.predicted)])?;
+            println!("trajectory picture: {}", path.display());
+        }
+    }
+    if let Some(path) = per_frame {
+        cmflow_eval::write_per_frame_csv(path, &scored.frames)?;
+        println!("per-frame metrics: {}", path.display());
+    }
+    if let Some(path) = json {
+        let value = serde_json::json!({
+            "method": name,
+            "summary": scored.summary,
+            "ms_per_frame": 1e3 * scored.seconds_per_frame,
+            "trajectories": trajectories.iter().map(|t| serde_json::json!({"clip": t.clip, "metrics": t.metrics})).collect::<Vec<_>>(),
+        });
+        cmflow_eval::write_json(path, &value)?;
+        println!("summary: {}", path.display());
+    }
+    Ok(())
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let (run, checkpoint) = model_method(args.run.as_deref(), args.checkpoint.as_deref())?;
+    let samples = scoring::load_split(&args.store, args.split)?;
+    let name = run
+        .file_name()
+        .map_or("model".into(), |n| n.to_string_lossy().into_owned());
+    let method = Method::Model { run, checkpoint };
+    let scored = scoring::score(&method, &samples, "eval").with_context(|| format!("evaluate {name}"))?;
+    report(&name, &scored, &samples, &args.outputs)
+}

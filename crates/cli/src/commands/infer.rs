@@ -1,0 +1,169 @@
+//! `cmflow infer`: the radar-only runtime. Reads nothing but the radar scans and the radar
+//! calibration of one clip (no LiDAR, camera or poses), runs the model frame after frame
+//! (keeping CMFlow(T)'s hidden state), and writes per pair the flow, static probability,
+//! mask and ego transform, plus the chained trajectory.
+
+use std::collections::BTreeMap;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use safetensors::{Dtype, tensor::TensorView};
+
+use cmflow_samples::filter_radar_points;
+use cmflow_vod::{
+    ClipSet, FrameId, VodLayout, builtin_cmflow_clips, frame_name, read_calib, read_radar_bin, write_atomic,
+};
+
+use super::scoring;
+use crate::logging;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// A checkpoint inside a training run folder (for example RUN/best.safetensors).
+    #[arg(long)]
+    checkpoint: PathBuf,
+    /// Log root in the View-of-Delft layout (only radar/ is read).
+    #[arg(long)]
+    root: PathBuf,
+    /// Clip name: from ROOT/splits.toml when the log has one, else the built-in CMFlow clip list.
+    #[arg(long)]
+    clip: String,
+    /// Output folder: pairs/<frame1>_<frame2>.safetensors, predictions.jsonl, trajectory.csv.
+    #[arg(long)]
+    out: PathBuf,
+    /// Camera image size for the field-of-view filter (SPEC §1.2); VoD's by default, so that
+    /// no camera file is read.
+    #[arg(long, num_args = 2, value_names = ["WIDTH", "HEIGHT"], default_values_t = [1936u32, 1216])]
+    image_size: Vec<u32>,
+    /// Frame interval in seconds (the radar's 10 Hz).
+    #[arg(long, default_value_t = 0.1)]
+    dt: f64,
+    /// Keep points with z in this range, metres (SPEC §1.2).
+    #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], default_values_t = [-3.0f64, 3.0])]
+    z_range: Vec<f64>,
+}
+
+fn clip_frames(root: &Path, clip: &str) -> anyhow::Result<Vec<FrameId>> {
+    let split_file = root.join(cmflow_sim::SPLIT_FILE);
+    let clips = if split_file.is_file() {
+        ClipSet::read(&split_file)?
+    } else {
+        builtin_cmflow_clips()
+    };
+    let range = clips.clip(clip).with_context(|| {
+        format!(
+            "no clip {clip:?} in {}",
+            if split_file.is_file() {
+                split_file.display().to_string()
+            } else {
+                "the built-in CMFlow clip list".into()
+            }
+        )
+    })?;
+    Ok(range.frames())
+}
+
+/// The filtered radar cloud of one frame (`x y z RCS v_r`).
+fn radar_frame(layout: &VodLayout, frame: FrameId, args: &Args) -> anyhow::Result<Vec<[f32; 5]>> {
+    let scan_path = layout.radar_scan(frame);
+    let scan = read_radar_bin(&scan_path)?;
+    let calib = read_calib(&layout.radar_calib(frame))?;
+    let points = filter_radar_points(
+        &scan.points,
+        &calib,
+        (args.image_size[0], args.image_size[1]),
+        (args.z_range[0], args.z_range[1]),
+    );
+    anyhow::ensure!(
+        !points.is_empty(),
+        "{}: no radar points left after the field-of-view filter",
+        scan_path.display()
+    );
+    Ok(points)
+}
+
+fn f32_tensor(values: Vec<f32>, shape: Vec<usize>) -> (Vec<u8>, Vec<usize>) {
+    (values.into_iter().flat_map(f32::to_le_bytes).collect(), shape)
+}
+
+/// One pair's outputs as safetensors: flow [N,3], static_prob [N] (when the model has one),
+/// static_mask [N] (u8, 1 = static), radar2_from_radar1 [4,4].
+fn write_pair(path: &Path, p: &cmflow_nn::infer::Prediction) -> anyhow::Result<()> {
+    let n = p.flow.len();
+    let mut tensors: BTreeMap<&str, (Vec<u8>, Vec<usize>, Dtype)> = BTreeMap::new();
+    let (flow, shape) = f32_tensor(p.flow.iter().flatten().copied().collect(), vec![n, 3]);
+    tensors.insert("flow", (flow, shape, Dtype::F32));
+    if let Some(prob) = &p.static_prob {
+        let (bytes, shape) = f32_tensor(prob.clone(), vec![n]);
+        tensors.insert("static_prob", (bytes, shape, Dtype::F32));
+    }
+    tensors.insert(
+        "static_mask",
+        (p.static_mask.iter().map(|&s| u8::from(s)).collect(), vec![n], Dtype::U8),
+    );
+    let (t, shape) = f32_tensor(p.radar2_from_radar1.to_vec(), vec![4, 4]);
+    tensors.insert("radar2_from_radar1", (t, shape, Dtype::F32));
+    let views: Vec<(&str, TensorView)> = tensors
+        .iter()
+        .map(|(k, (bytes, shape, dtype))| Ok((*k, TensorView::new(*dtype, shape.clone(), bytes)?)))
+        .collect::<Result<_, safetensors::SafeTensorError>>()?;
+    let bytes = safetensors::serialize(views, None)?;
+    write_atomic(path, &bytes)?;
+    Ok(())
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let run = scoring::run_of_checkpoint(&args.checkpoint)?;
+    let (net, cfg) = scoring::load_model(&run, Some(&args.checkpoint))?;
+    let device = scoring::burn_cpu();
+    let layout = VodLayout::new(&args.root);
+    let frames = clip_frames(&args.root, &args.clip)?;
+    anyhow::ensure!(frames.len() >= 2, "clip {} has fewer than two frames", args.clip);
+    let pairs_dir = args.out.join("pairs");
+    std::fs::create_dir_all(&pairs_dir).with_context(|| format!("cannot create {}", pairs_dir.display()))?;
+
+    let bar = logging::progress_bar((frames.len() - 1) as u64, "infer");
+    let mut lines = Vec::new();
+    let mut transforms = Vec::new();
+    let mut hidden = None;
+    let mut previous = radar_frame(&layout, frames[0], &args)?;
+    let mut model_seconds = 0.0;
+    for w in frames.windows(2) {
+        let current = radar_frame(&layout, w[1], &args)?;
+        let start = Instant::now();
+        let p = cmflow_nn::infer::infer(&net, &cfg, &previous, &current, args.dt as f32, hidden.take(), &device)
+            .with_context(|| format!("inference on frames {}–{}", frame_name(w[0]), frame_name(w[1])))?;
+        let ms = start.elapsed().as_secs_f64() * 1e3;
+        model_seconds += ms / 1e3;
+        hidden = p.hidden.clone();
+        let name = format!("{}_{}", frame_name(w[0]), frame_name(w[1]));
+        write_pair(&pairs_dir.join(format!("{name}.safetensors")), &p)?;
+        let moving = p.static_mask.iter().filter(|s| !**s).count();
+        lines.push(serde_json::json!({
+            "frame1": w[0], "frame2": w[1], "points": p.flow.len(), "moving": moving,
+            "radar2_from_radar1": p.radar2_from_radar1, "ms": ms,
+        }));
+        transforms.push(p.radar2_from_radar1);
+        previous = current;
+        bar.inc(1);
+    }
+    logging::clear_progress();
+    let mut jsonl = Vec::new();
+    for line in &lines {
+        writeln!(jsonl, "{line}")?;
+    }
+    write_atomic(&args.out.join("predictions.jsonl"), &jsonl)?;
+    let poses = cmflow_eval::chain(&transforms)?;
+    cmflow_eval::write_trajectory_csv(&args.out.join("trajectory.csv"), &poses)?;
+    let pairs = transforms.len();
+    println!(
+        "{pairs} frame pairs of {} → {}: {:.1} ms per pair in the model ({:.1} pairs/s)",
+        args.clip,
+        args.out.display(),
+        1e3 * model_seconds / pairs as f64,
+        pairs as f64 / model_seconds.max(1e-12)
+    );
+    Ok(())
+}
