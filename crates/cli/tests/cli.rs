@@ -21,6 +21,25 @@ fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
     }
 }
 
+/// `cmflow train` of the `small` CMFlow with every cue.
+fn train_small(store: &std::path::Path, run: &std::path::Path, epochs: &str, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "train",
+        "--store",
+        store.to_str().unwrap(),
+        "--out",
+        run.to_str().unwrap(),
+        "--size",
+        "small",
+        "--epochs",
+        epochs,
+        "--supervision",
+        "o,l,c",
+    ];
+    args.extend_from_slice(extra);
+    cmflow(&args)
+}
+
 #[test]
 fn prepare_then_inspect() {
     let dir = tempfile::tempdir().unwrap();
@@ -221,19 +240,7 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     // The store trains with every cue (odometer, LiDAR, camera).
     let run_dir = dir.path().join("run");
     let store = out.join("store");
-    let trained = cmflow(&[
-        "train",
-        "--store",
-        store.to_str().unwrap(),
-        "--out",
-        run_dir.to_str().unwrap(),
-        "--size",
-        "small",
-        "--epochs",
-        "1",
-        "--supervision",
-        "o,l,c",
-    ]);
+    let trained = train_small(&store, &run_dir, "1", &[]);
     let stdout = String::from_utf8_lossy(&trained.stdout);
     assert!(
         trained.status.success(),
@@ -244,20 +251,7 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     assert!(run_dir.join("best.safetensors").is_file() && run_dir.join("config.json").is_file());
     assert!(run_dir.join("metrics.csv").is_file() && run_dir.join("loss.png").is_file());
     // --resume with more epochs continues the run from its last epoch.
-    let resumed = cmflow(&[
-        "train",
-        "--store",
-        store.to_str().unwrap(),
-        "--out",
-        run_dir.to_str().unwrap(),
-        "--size",
-        "small",
-        "--epochs",
-        "2",
-        "--supervision",
-        "o,l,c",
-        "--resume",
-    ]);
+    let resumed = train_small(&store, &run_dir, "2", &["--resume"]);
     let stdout = String::from_utf8_lossy(&resumed.stdout);
     assert!(
         resumed.status.success(),

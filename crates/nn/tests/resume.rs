@@ -1,33 +1,16 @@
 //! Resuming a training run: 2 epochs straight and 1 epoch + resume for 1 more reach the same
 //! weights bit for bit (CPU, same seed); resuming with another configuration names the field.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::*;
 use cmflow_nn::loss::Supervision;
 use cmflow_nn::model::{ModelKind, Network, SizePreset};
 use cmflow_nn::train::{METRICS_CSV_HEADER, TrainConfig, TrainOptions, checkpoint, train, train_with_options};
-use cmflow_samples::{PrepareConfig, PrepareOptions, prepare};
-use cmflow_sim::{Preset, SimConfig, simulate};
-use cmflow_vod::{ClipSet, Split};
 
-fn make_store(dir: &Path) -> PathBuf {
-    let sim = dir.join("sim");
-    simulate(&SimConfig::preset(Preset::Tiny, 5), &sim, &|_, _| {}).unwrap();
-    let store = dir.join("store");
-    let options = PrepareOptions {
-        root: sim.clone(),
-        store: store.clone(),
-        splits: Split::ALL.to_vec(),
-        clips: ClipSet::read(&sim.join(cmflow_sim::SPLIT_FILE)).unwrap(),
-        tracks: None,
-        flow: None,
-        config: PrepareConfig::default(),
-    };
-    prepare(&options, &|_| {}).unwrap();
-    store
-}
+mod common;
+use common::make_store;
 
 /// Every float tensor of a module (parameters and batch-norm statistics), in visiting order.
 struct Collect(Vec<Vec<f32>>);

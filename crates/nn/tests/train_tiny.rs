@@ -1,33 +1,14 @@
 //! End to end: simulate (tiny preset) → prepare → train `small` for a few epochs → the training
 //! loss decreases, the best checkpoint reloads and reproduces the validation metric exactly.
 
-use std::path::Path;
-
 use burn::prelude::*;
 use cmflow_nn::infer::load_run;
 use cmflow_nn::loss::Supervision;
 use cmflow_nn::model::{ModelKind, SizePreset};
 use cmflow_nn::train::{TrainConfig, train, validate, validation_set};
-use cmflow_samples::{PrepareConfig, PrepareOptions, prepare};
-use cmflow_sim::{Preset, SimConfig, simulate};
-use cmflow_vod::{ClipSet, Split};
 
-fn make_store(dir: &Path) -> std::path::PathBuf {
-    let sim = dir.join("sim");
-    simulate(&SimConfig::preset(Preset::Tiny, 5), &sim, &|_, _| {}).unwrap();
-    let store = dir.join("store");
-    let options = PrepareOptions {
-        root: sim.clone(),
-        store: store.clone(),
-        splits: Split::ALL.to_vec(),
-        clips: ClipSet::read(&sim.join(cmflow_sim::SPLIT_FILE)).unwrap(),
-        tracks: None,
-        flow: None,
-        config: PrepareConfig::default(),
-    };
-    prepare(&options, &|_| {}).unwrap();
-    store
-}
+mod common;
+use common::make_store;
 
 #[test]
 fn tiny_store_trains_and_checkpoint_reloads() {
