@@ -54,7 +54,10 @@ impl DeviceChoice {
             #[cfg(feature = "gpu")]
             DeviceChoice::Gpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
             #[cfg(not(feature = "gpu"))]
-            DeviceChoice::Gpu => Err(NnError::Config("built without the `gpu` feature".into())),
+            DeviceChoice::Gpu => Err(NnError::Config(
+                "this binary was built without the `gpu` feature (rebuild with `cargo build --release --features gpu`)"
+                    .into(),
+            )),
         }
     }
 }
