@@ -10,7 +10,7 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 use cmflow_nn::batch::pair_input;
 use cmflow_nn::model::{ForwardOptions, ModelConfig, ModelKind, SizePreset};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -25,21 +25,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let direct = a.iter().any(|s| s == "direct");
     let cfg = ModelConfig::new(ModelKind::Cmflow, size);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let mut cloud = |n: usize| -> Vec<[f32; 5]> {
-        (0..n)
-            .map(|_| {
-                [
-                    rng.random_range(1.0..60.0),
-                    rng.random_range(-25.0..25.0),
-                    rng.random_range(-2.0..2.0),
-                    rng.random_range(-20.0..20.0),
-                    rng.random_range(-5.0..5.0),
-                ]
-            })
-            .collect()
-    };
-    let c1: Vec<Vec<[f32; 5]>> = (0..batch).map(|_| cloud(256)).collect();
-    let c2: Vec<Vec<[f32; 5]>> = (0..batch).map(|_| cloud(256)).collect();
+    let c1: Vec<Vec<[f32; 5]>> = (0..batch)
+        .map(|_| cmflow_nn::bench::random_cloud(&mut rng, 256))
+        .collect();
+    let c2: Vec<Vec<[f32; 5]>> = (0..batch)
+        .map(|_| cmflow_nn::bench::random_cloud(&mut rng, 256))
+        .collect();
     let r1: Vec<&[[f32; 5]]> = c1.iter().map(Vec::as_slice).collect();
     let r2: Vec<&[[f32; 5]]> = c2.iter().map(Vec::as_slice).collect();
     let opts = ForwardOptions {

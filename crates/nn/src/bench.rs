@@ -71,7 +71,8 @@ pub struct BenchReport {
     pub trainable_params: usize,
 }
 
-fn cloud(rng: &mut ChaCha8Rng, n: usize) -> Vec<[f32; 5]> {
+/// A random radar-like cloud (`x y z RCS v_r` in VoD-like ranges), the benchmarks' input.
+pub fn random_cloud(rng: &mut ChaCha8Rng, n: usize) -> Vec<[f32; 5]> {
     (0..n)
         .map(|_| {
             [
@@ -172,8 +173,8 @@ pub fn run_bench(cfg: &BenchConfig, progress: &dyn Fn(&str)) -> Result<BenchRepo
     let mcfg = ModelConfig::new(cfg.model, cfg.size);
     let spec = mcfg.neighbor_spec();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
-    let c1: Vec<Vec<[f32; 5]>> = (0..cfg.batch).map(|_| cloud(&mut rng, cfg.points)).collect();
-    let c2: Vec<Vec<[f32; 5]>> = (0..cfg.batch).map(|_| cloud(&mut rng, cfg.points)).collect();
+    let c1: Vec<Vec<[f32; 5]>> = (0..cfg.batch).map(|_| random_cloud(&mut rng, cfg.points)).collect();
+    let c2: Vec<Vec<[f32; 5]>> = (0..cfg.batch).map(|_| random_cloud(&mut rng, cfg.points)).collect();
     let r1: Vec<&[[f32; 5]]> = c1.iter().map(Vec::as_slice).collect();
     let r2: Vec<&[[f32; 5]]> = c2.iter().map(Vec::as_slice).collect();
     let dts = vec![0.1f32; cfg.batch];
