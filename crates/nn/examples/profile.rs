@@ -3,6 +3,8 @@
 //! forward, backward, Adam), `stages` / `stages-infer` (encoder 1, cost volume, encoder 2,
 //! heads, backward; dense global features), `enc1` (each encoder-1 scale, forward and backward).
 //! The allocator is tuned as in `train` unless `NO_TUNE` is set.
+//!
+//! `cargo run --release -p cmflow-nn --features profiling --example profile -- train paper 16 3`
 
 use std::time::Instant;
 
