@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use cmflow_optflow::FlowParams;
-use cmflow_supervision::{Compat, StationaryTrackParams};
+use cmflow_supervision::{Compat, DopplerCheckParams, StationaryTrackParams};
 use cmflow_tracker::{DetectorConfig, TrackerConfig};
 
 /// Every rule of sample preparation that a user may change, with SPEC's values as defaults.
@@ -34,6 +34,10 @@ pub struct PrepareConfig {
     /// does not make them look moving (train split, tracker output; off with `compat =
     /// "official"`, which uses the tracks as given).
     pub stationary_tracks: StationaryTrackParams,
+    /// A tracked box whose motion the radar's radial velocities reject (clearly different
+    /// from "static" and fitting worse) takes the rigid flow: a parked car's drifting box
+    /// (train split; off with `compat = "official"`).
+    pub doppler_check: DopplerCheckParams,
     /// The built-in LiDAR detector, used when neither tracks nor detections are given. Its
     /// image size is taken from each clip's camera images.
     pub detector: DetectorConfig,
@@ -54,6 +58,7 @@ impl Default for PrepareConfig {
             image_size: None,
             tracker: TrackerConfig::default(),
             stationary_tracks: StationaryTrackParams::default(),
+            doppler_check: DopplerCheckParams::default(),
             detector: DetectorConfig::default(),
             optical_flow: FlowParams::default(),
         }
@@ -71,6 +76,7 @@ impl PrepareConfig {
             self.default_dt,
             self.stationary_tracks.max_speed,
             self.stationary_tracks.half_window,
+            self.doppler_check.min_separation,
         ];
         if finite.iter().any(|v| !v.is_finite()) {
             return Err("configuration values must be finite".into());

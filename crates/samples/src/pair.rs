@@ -2,7 +2,7 @@
 
 use cmflow_geometry::{Transform3, Vec3};
 use cmflow_supervision::camera::camera_cue;
-use cmflow_supervision::{BoxFlow, BoxFlowStats, FrameBoxes, box_flow, ground_truth};
+use cmflow_supervision::{BoxFlow, BoxFlowStats, Compat, FrameBoxes, box_flow, doppler_check, ground_truth};
 use cmflow_vod::{FlowField, frame_name};
 
 use crate::frame::{LabelledBoxes, RadarFrame};
@@ -60,7 +60,12 @@ pub fn build_sample(
     }
     let mut track_stats = none;
     if let (Some(t1), Some(t2)) = (&f1.tracks, &f2.tracks) {
-        let (boxes, stats) = pair_flow(t1, t2);
+        let (mut boxes, mut stats) = pair_flow(t1, t2);
+        if config.compat == Compat::Fixed {
+            let v_r: Vec<f64> = f1.points.iter().map(|p| f64::from(p[4])).collect();
+            stats.doppler_overruled =
+                doppler_check(&xyz, &v_r, &radar2_from_radar1, dt, &mut boxes, &config.doppler_check);
+        }
         store_tracks(&mut sample, &boxes);
         track_stats = stats;
     }

@@ -165,20 +165,32 @@ impl std::fmt::Display for PseudoLabelQuality {
             "Pseudo-label quality against ground truth ({} samples, {} points):\n",
             self.samples, self.points
         )?;
+        // Two decimals and the raw counts: fusion changes a handful of points, and a user
+        // comparing S with S^v should see by how many.
+        let pct2 = |v: f64| {
+            if v.is_nan() {
+                "n/a".to_owned()
+            } else {
+                format!("{:.2}", 100.0 * v)
+            }
+        };
         writeln!(
             f,
-            "| label | moving IoU | static IoU | mIoU | moving precision | moving recall |"
+            "| label | moving IoU | static IoU | mIoU | moving precision | moving recall | moving found | false moving | moving missed |"
         )?;
-        writeln!(f, "| --- | --- | --- | --- | --- | --- |")?;
+        writeln!(f, "| --- | --- | --- | --- | --- | --- | --- | --- | --- |")?;
         let mut row = |name: &str, c: &Confusion| {
             writeln!(
                 f,
-                "| {name} | {} | {} | {} | {} | {} |",
-                pct(c.moving_iou()),
-                pct(c.static_iou()),
-                pct(c.miou()),
+                "| {name} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                pct2(c.moving_iou()),
+                pct2(c.static_iou()),
+                pct2(c.miou()),
                 pct(c.precision()),
-                pct(c.recall())
+                pct(c.recall()),
+                c.true_moving,
+                c.false_moving,
+                c.missed_moving
             )
         };
         row("S^v (odometer radial velocity)", &self.radial)?;

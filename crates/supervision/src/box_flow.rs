@@ -54,6 +54,9 @@ pub struct BoxFlowStats {
     /// id is then ambiguous (the first match is used, as the official code does). Labels
     /// without real track ids (VoD's plain release puts 0/1 there) show up here.
     pub duplicate_ids: usize,
+    /// Accepted boxes whose motion the radar's radial velocities rejected (they took the rigid
+    /// flow; see [`crate::doppler_check`]).
+    pub doppler_overruled: usize,
 }
 
 impl std::ops::AddAssign for BoxFlowStats {
@@ -63,6 +66,7 @@ impl std::ops::AddAssign for BoxFlowStats {
         self.gated += o.gated;
         self.accepted += o.accepted;
         self.duplicate_ids += o.duplicate_ids;
+        self.doppler_overruled += o.doppler_overruled;
     }
 }
 
@@ -177,7 +181,8 @@ mod tests {
                 unmatched: 1,
                 gated: 1,
                 accepted: 1,
-                duplicate_ids: 0
+                duplicate_ids: 0,
+                doppler_overruled: 0,
             }
         );
         assert!((flow.flow[0] - Vec3::new(0.5, 0.0, 0.0)).norm() < 1e-12);

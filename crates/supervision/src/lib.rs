@@ -8,11 +8,14 @@
 //!   detections, or cmflow's detector + tracker, and their agreement with annotations;
 //! - stationary-track freezing ([`freeze_stationary_tracks`]): parked objects keep one
 //!   world-fixed box, so detector jitter does not make them look moving;
+//! - the Doppler check ([`doppler_check`]): a box whose motion the radar's radial velocities
+//!   reject (a parked car's drifting box) takes the rigid flow;
 //! - the camera cue ([`camera`]): optical flow at each radar point's pixel (§1.7, §3.5).
 
 mod box_flow;
 pub mod camera;
 mod compat;
+mod doppler;
 mod ground_truth;
 pub mod lidar;
 mod motion_labels;
@@ -20,6 +23,7 @@ mod stationary;
 
 pub use box_flow::{BoxFlow, BoxFlowStats, FrameBoxes, box_flow};
 pub use compat::Compat;
+pub use doppler::{DopplerCheckParams, doppler_check};
 pub use ground_truth::{GroundTruth, ground_truth, rigid_flow};
 pub use motion_labels::{
     MotionLabelParams, MotionLabels, ego_radial_velocity, lidar_moving, motion_labels, radial_velocity_static,

@@ -144,6 +144,12 @@ pub fn print_report(store: &std::path::Path, report: &PrepareReport) {
                 boxes.boxes, boxes.unmatched, boxes.gated
             );
         }
+        if boxes.doppler_overruled > 0 {
+            println!(
+                "{what} boxes: {} moved against the radar's radial velocities and took the ego motion (Doppler check)",
+                boxes.doppler_overruled
+            );
+        }
     }
     if report.camera_absent > 0 {
         println!(
