@@ -148,8 +148,8 @@ mod tests {
         let n = doppler_check(&points, &v_r, &ego(), 0.1, &mut boxes, &DopplerCheckParams::default());
         assert_eq!(n, 1);
         let rigid = rigid_flow(&points, &ego());
-        for i in 0..2 {
-            assert!((boxes.flow[i] - rigid[i]).norm() < 1e-12, "parked point {i}");
+        for (i, (got, want)) in boxes.flow.iter().zip(&rigid).take(2).enumerate() {
+            assert!((got - want).norm() < 1e-12, "parked point {i}");
         }
         assert_eq!(
             boxes.flow[2..],
