@@ -15,6 +15,7 @@
 use cmflow_geometry::{Transform3, Vec3};
 use serde::{Deserialize, Serialize};
 
+use crate::motion_labels::radial_speed;
 use crate::{BoxFlow, rigid_flow};
 
 /// When the radar overrules a box's motion.
@@ -37,13 +38,6 @@ impl Default for DopplerCheckParams {
             min_separation: 0.15,
         }
     }
-}
-
-/// Radial speed (m/s) that a displacement `flow` of the point `p` over `dt` seconds shows to a
-/// radar at the origin; 0 at the origin.
-fn radial_speed(p: &Vec3, flow: &Vec3, dt: f64) -> f64 {
-    let r = p.norm();
-    if r > 0.0 { flow.dot(p) / r / dt } else { 0.0 }
 }
 
 /// Applies the Doppler check to the box flow of one frame pair: `points` are frame-1 radar
@@ -97,14 +91,7 @@ pub fn doppler_check(
 mod tests {
     use super::*;
     use crate::ego_radial_velocity;
-    use cmflow_geometry::rot_z;
-
-    /// Ego drives 0.5 m forward in 0.1 s and yaws slightly.
-    fn ego() -> Transform3 {
-        Transform3::from_parts(rot_z(0.01), Vec3::new(0.5, 0.0, 0.0))
-            .unwrap()
-            .inverse()
-    }
+    use crate::test_support::ego;
 
     /// Three boxes of two points each: a parked car whose box drifted 0.2 m towards the radar,
     /// a car driving 1 m away from the radar, and a car crossing the line of sight.

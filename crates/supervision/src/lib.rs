@@ -29,3 +29,15 @@ pub use motion_labels::{
     MotionLabelParams, MotionLabels, ego_radial_velocity, lidar_moving, motion_labels, radial_velocity_static,
 };
 pub use stationary::{StationaryTrackParams, freeze_stationary_tracks};
+
+#[cfg(test)]
+mod test_support {
+    use cmflow_geometry::{Transform3, Vec3, rot_z};
+
+    /// radar2_from_radar1 of an ego that drives 0.5 m forward in 0.1 s (5 m/s) and yaws slightly.
+    pub fn ego() -> Transform3 {
+        Transform3::from_parts(rot_z(0.01), Vec3::new(0.5, 0.0, 0.0))
+            .unwrap()
+            .inverse()
+    }
+}

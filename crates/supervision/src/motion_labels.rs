@@ -46,11 +46,15 @@ pub fn ego_radial_velocity(points: &[Vec3], radar2_from_radar1: &Transform3, dt:
     rigid_flow(points, radar2_from_radar1)
         .iter()
         .zip(points)
-        .map(|(f, p)| {
-            let r = p.norm();
-            if r > 0.0 { f.dot(p) / r / dt } else { 0.0 }
-        })
+        .map(|(f, p)| radial_speed(p, f, dt))
         .collect()
+}
+
+/// Radial speed (m/s) that a displacement `flow` of the point `p` over `dt` seconds shows to a
+/// radar at the origin; 0 at the origin.
+pub(crate) fn radial_speed(p: &Vec3, flow: &Vec3, dt: f64) -> f64 {
+    let r = p.norm();
+    if r > 0.0 { flow.dot(p) / r / dt } else { 0.0 }
 }
 
 /// S^v: static where `|v_r − v_ego| − mean < threshold`.
@@ -120,14 +124,7 @@ pub fn motion_labels(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use cmflow_geometry::rot_z;
-
-    /// Ego drives 0.5 m forward in 0.1 s (5 m/s) and yaws slightly.
-    fn ego() -> Transform3 {
-        Transform3::from_parts(rot_z(0.01), Vec3::new(0.5, 0.0, 0.0))
-            .unwrap()
-            .inverse()
-    }
+    use crate::test_support::ego;
 
     #[test]
     fn radial_velocity_label_finds_the_moving_target() {
