@@ -268,6 +268,20 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
         serde_json::from_str(&std::fs::read_to_string(run_dir.join("config.json")).unwrap()).unwrap();
     let fx = config["camera"]["fx"].as_f64().unwrap();
     assert!((fx - 1495.468642 / 8.0).abs() < 1.0, "fx = {fx}");
+
+    // A store left by another cmflow version (its prepare.toml differs) is rebuilt, and the
+    // runs trained on it are trained again.
+    let config_path = store.join("prepare.toml");
+    let text = std::fs::read_to_string(&config_path).unwrap();
+    std::fs::write(&config_path, text.replace("[doppler_check]", "[older_section]")).unwrap();
+    let rebuilt = run();
+    let stdout = String::from_utf8_lossy(&rebuilt.stdout);
+    assert!(rebuilt.status.success(), "{stdout}");
+    assert!(
+        stdout.contains("rebuilding it") && !stdout.contains("reusing the trained"),
+        "{stdout}"
+    );
+    assert_eq!(std::fs::read_to_string(&config_path).unwrap(), text);
 }
 
 #[test]

@@ -37,8 +37,8 @@ pub enum PrepareError {
     #[error(transparent)]
     Camera(#[from] CameraError),
     #[error(
-        "{store}: this store was prepared with a different configuration (see its prepare.toml); \
-         use another --out, or delete the store to start over"
+        "{store}: this store was prepared with a different configuration, or by another cmflow \
+         version (see its prepare.toml); use another --out, or delete the store to start over"
     )]
     ConfigMismatch { store: PathBuf },
     #[error(
@@ -231,22 +231,17 @@ fn train_quality(
 }
 
 /// Writes the resolved configuration next to the store, or checks that an existing store was
-/// made with the same one (a resumed run must not mix configurations).
+/// made with the same one (a resumed run must not mix configurations). The check compares the
+/// written text, not the parsed values: a store made by an older cmflow lacks the newer keys,
+/// which would parse to today's defaults and let samples made under other rules be reused.
 fn claim_store(store: &SampleStore, config: &PrepareConfig) -> Result<(), PrepareError> {
     let text = toml::to_string(config).map_err(|e| PrepareError::Config(e.to_string()))?;
     let path = store.config_path();
     match std::fs::read_to_string(&path) {
-        Ok(existing) => {
-            let existing: PrepareConfig = toml::from_str(&existing).map_err(|_| PrepareError::ConfigMismatch {
-                store: store.root().to_owned(),
-            })?;
-            if &existing != config {
-                return Err(PrepareError::ConfigMismatch {
-                    store: store.root().to_owned(),
-                });
-            }
-            Ok(())
-        }
+        Ok(existing) if existing == text => Ok(()),
+        Ok(_) => Err(PrepareError::ConfigMismatch {
+            store: store.root().to_owned(),
+        }),
         Err(_) => Ok(cmflow_vod::write_atomic(&path, text.as_bytes())?),
     }
 }

@@ -274,6 +274,17 @@ fn rerun_resumes_and_rejects_a_changed_config() {
     assert_eq!((second.written, second.reused), (1, 9));
     assert_eq!(std::fs::read(&sample_path).unwrap(), before, "deterministic output");
     assert_eq!(first.summaries, second.summaries);
+    // A store from an older cmflow: its prepare.toml lacks a section that today's defaults fill.
+    let config_path = SampleStore::new(&store).config_path();
+    let written = std::fs::read_to_string(&config_path).unwrap();
+    let older = written.replace("[doppler_check]\nenabled = true\nmin_separation = 0.15\n", "");
+    assert_ne!(older, written, "{written}");
+    std::fs::write(&config_path, older).unwrap();
+    assert!(matches!(
+        prepare(&opts, &quiet),
+        Err(PrepareError::ConfigMismatch { .. })
+    ));
+    std::fs::write(&config_path, written).unwrap();
     opts.config.moving_threshold = 0.1;
     assert!(matches!(
         prepare(&opts, &quiet),

@@ -14,7 +14,7 @@ use cmflow_nn::loss::Supervision;
 use cmflow_nn::train::{EpochLog, TrainConfig, TrainOptions, train_with_options};
 use cmflow_nn::{ModelKind, SizePreset};
 use cmflow_samples::{
-    FlowSource, PrepareConfig, PrepareOptions, PrepareReport, Progress, Sample, TrackSource, prepare,
+    FlowSource, PrepareConfig, PrepareError, PrepareOptions, PrepareReport, Progress, Sample, TrackSource, prepare,
 };
 use cmflow_sim::{Preset, SimSummary};
 use cmflow_vod::{ClipSet, Split, write_atomic};
@@ -60,7 +60,7 @@ fn simulate_once(args: &Args, sim_dir: &Path) -> anyhow::Result<SimSummary> {
     Ok(summary)
 }
 
-fn prepare_store(sim_dir: &Path, store: &Path) -> anyhow::Result<PrepareReport> {
+fn prepare_store(sim_dir: &Path, store: &Path, runs: &Path) -> anyhow::Result<PrepareReport> {
     let config = PrepareConfig::default();
     let options = PrepareOptions {
         root: sim_dir.to_owned(),
@@ -71,8 +71,26 @@ fn prepare_store(sim_dir: &Path, store: &Path) -> anyhow::Result<PrepareReport> 
         flow: Some(FlowSource::Estimate(config.optical_flow.clone())),
         config,
     };
+    let mut result = prepare_with_bar(&options);
+    if let Err(PrepareError::ConfigMismatch { .. }) = &result {
+        // The demo owns its folder: a store from another cmflow version is rebuilt, and the
+        // runs trained on it go with it.
+        println!(
+            "{} was prepared by another cmflow version; rebuilding it (and retraining)",
+            store.display()
+        );
+        std::fs::remove_dir_all(store).with_context(|| format!("remove {}", store.display()))?;
+        if runs.is_dir() {
+            std::fs::remove_dir_all(runs).with_context(|| format!("remove {}", runs.display()))?;
+        }
+        result = prepare_with_bar(&options);
+    }
+    result.with_context(|| format!("prepare {}", sim_dir.display()))
+}
+
+fn prepare_with_bar(options: &PrepareOptions) -> Result<PrepareReport, PrepareError> {
     let bar = std::sync::OnceLock::new();
-    let result = prepare(&options, &|event| match event {
+    let result = prepare(options, &|event| match event {
         Progress::Start { pairs } => {
             let _ = bar.set(logging::progress_bar(pairs as u64, "prepare"));
         }
@@ -83,7 +101,7 @@ fn prepare_store(sim_dir: &Path, store: &Path) -> anyhow::Result<PrepareReport> 
         }
     });
     logging::clear_progress();
-    result.with_context(|| format!("prepare {}", sim_dir.display()))
+    result
 }
 
 /// The two trained models of the demo: CMFlow with every cross-modal loss, and RaFlow.
@@ -168,13 +186,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let store = args.out.join("store");
     let pictures = args.out.join("pictures");
     let summary = simulate_once(&args, &sim_dir)?;
-    let report = prepare_store(&sim_dir, &store)?;
+    let runs = args.out.join("runs");
+    let report = prepare_store(&sim_dir, &store, &runs)?;
     super::prepare::print_report(&store, &report);
 
     let mut logs = Vec::new();
     let mut methods = Vec::new();
     for (name, dir, cfg) in train_configs(&args, &store) {
-        let run = args.out.join("runs").join(dir);
+        let run = runs.join(dir);
         logs.push((name, train_once(name, &cfg, &store, &run)?));
         methods.push((name, Method::Model { run, checkpoint: None }));
     }
@@ -199,12 +218,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut trajectory_pictures = Vec::new();
     for (t, icp) in trajectories.iter().zip(&icp_trajectories) {
         let path = pictures.join(format!("trajectory_{}.png", t.clip));
-        let runs = [
+        let series = [
             ("recorded", t.recorded.as_slice()),
             (scored[0].0, t.predicted.as_slice()),
             ("ICP", icp.predicted.as_slice()),
         ];
-        scoring::plot_trajectory(&path, &t.clip, &runs)?;
+        scoring::plot_trajectory(&path, &t.clip, &series)?;
         trajectory_pictures.push(path);
     }
 
