@@ -27,7 +27,7 @@ pub struct DopplerCheckParams {
     /// The box's motion and "static" must predict radial velocities this far apart (m/s,
     /// mean over the box's points) for the radar to decide. 0.15 m/s is half of S^v's
     /// threshold: on the demo log it overrules the parked-car drift that 0.3 m/s lets through
-    /// (S^l moving precision 98.0 → 99.7 %) without losing a moving box (recall unchanged).
+    /// (S^l moving precision 98.0 → 99.7 %) at the same recall.
     pub min_separation: f64,
 }
 
