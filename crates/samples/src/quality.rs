@@ -153,13 +153,14 @@ pub fn pseudo_label_quality<'a>(
 
 impl std::fmt::Display for PseudoLabelQuality {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let pct = |v: f64| {
+        let percent = |v: f64, decimals: usize| {
             if v.is_nan() {
                 "n/a".to_owned()
             } else {
-                format!("{:.1}", 100.0 * v)
+                format!("{:.*}", decimals, 100.0 * v)
             }
         };
+        let pct = |v: f64| percent(v, 1);
         writeln!(
             f,
             "Pseudo-label quality against ground truth ({} samples, {} points):\n",
@@ -167,13 +168,7 @@ impl std::fmt::Display for PseudoLabelQuality {
         )?;
         // Two decimals and the raw counts: fusion changes a handful of points, and a user
         // comparing S with S^v should see by how many.
-        let pct2 = |v: f64| {
-            if v.is_nan() {
-                "n/a".to_owned()
-            } else {
-                format!("{:.2}", 100.0 * v)
-            }
-        };
+        let pct2 = |v: f64| percent(v, 2);
         writeln!(
             f,
             "| label | moving IoU | static IoU | mIoU | moving precision | moving recall | moving found | false moving | moving missed |"

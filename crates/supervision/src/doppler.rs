@@ -12,6 +12,8 @@
 //! ego motion). Motion across the line of sight predicts no radial difference: such boxes are
 //! undecidable by Doppler and kept, which is exactly the case S^l exists for.
 
+use std::collections::BTreeMap;
+
 use cmflow_geometry::{Transform3, Vec3};
 use serde::{Deserialize, Serialize};
 
@@ -56,19 +58,14 @@ pub fn doppler_check(
         return 0;
     }
     let rigid = rigid_flow(points, radar2_from_radar1);
-    let mut ids: Vec<i64> = (0..points.len())
-        .filter(|&i| boxes.foreground[i])
-        .map(|i| boxes.track_id[i])
-        .collect();
-    ids.sort_unstable();
-    ids.dedup();
+    let mut boxes_by_id: BTreeMap<i64, Vec<usize>> = BTreeMap::new();
+    for i in (0..points.len()).filter(|&i| boxes.foreground[i]) {
+        boxes_by_id.entry(boxes.track_id[i]).or_default().push(i);
+    }
     let mut overruled = 0;
-    for id in ids {
-        let inside: Vec<usize> = (0..points.len())
-            .filter(|&i| boxes.foreground[i] && boxes.track_id[i] == id)
-            .collect();
+    for inside in boxes_by_id.values() {
         let (mut separation, mut misfit_box, mut misfit_static) = (0.0, 0.0, 0.0);
-        for &i in &inside {
+        for &i in inside {
             let moving = radial_speed(&points[i], &boxes.flow[i], dt);
             let still = radial_speed(&points[i], &rigid[i], dt);
             separation += (moving - still).abs();
@@ -78,7 +75,7 @@ pub fn doppler_check(
         let n = inside.len() as f64;
         // NaN measurements make every comparison false: the box is kept.
         if separation / n >= params.min_separation && misfit_static < misfit_box {
-            for &i in &inside {
+            for &i in inside {
                 boxes.flow[i] = rigid[i];
             }
             overruled += 1;
