@@ -5,6 +5,7 @@ pub mod batch;
 pub mod bench;
 pub mod error;
 pub mod infer;
+pub mod kernels;
 pub mod loss;
 pub mod metrics;
 pub mod model;

@@ -10,8 +10,9 @@ use burn::nn::Linear;
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 
-use super::encoder::PointInput;
+use super::encoder::{PointInput, linear};
 use super::init::Init;
+use crate::kernels::Act;
 
 const SLOPE: f32 = 0.1;
 
@@ -48,7 +49,7 @@ impl WeightNet {
     /// `[R, 3]` → `[R, C]`.
     pub fn forward(&self, mut x: Tensor<2>) -> Tensor<2> {
         for l in &self.layers {
-            x = relu(l.forward(x));
+            x = linear_layer(l, x, Act::Relu);
         }
         x
     }
@@ -120,7 +121,7 @@ impl CostVolume {
         };
         let mut h = h;
         for l in &self.mlp[1..] {
-            h = leaky_relu(l.forward(h), SLOPE);
+            h = linear_layer(l, h, Act::Leaky(SLOPE));
         }
 
         // Point-to-patch: Σ_j WeightNet1(x2_j − x1_i) ⊙ h_ij.
@@ -133,6 +134,11 @@ impl CostVolume {
         let w2 = self.weight_net2.forward(dir11); // [k·R1, C]
         sum_slots(w2 * cost.select(0, knn11), k, r1) // [R1, C]
     }
+}
+
+/// `act(l(x))` (fused on plain flex, see [`linear`]).
+fn linear_layer(l: &Linear, x: Tensor<2>, act: Act) -> Tensor<2> {
+    linear(x, l.weight.val(), l.bias.as_ref().map(|b| b.val()), act)
 }
 
 /// Sum over the leading axis of a slot-major `[k·R, C]` tensor → `[R, C]`.

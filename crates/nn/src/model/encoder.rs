@@ -23,7 +23,9 @@ use burn::nn::{BatchNorm, Linear};
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 
+use super::fused::{add_bias_flex, bn_train_flex, gather_max_flex, gather_sub_flex, linear_flex};
 use super::init::Init;
+use crate::kernels::{Act, RowWeights};
 
 /// Whether `bn` normalises with batch statistics (autodiff device and training flag on), as
 /// burn's `BatchNorm::forward` decides.
@@ -43,22 +45,33 @@ pub fn bn_affine(bn: &BatchNorm) -> (Tensor<1>, Tensor<1>) {
 /// Training-mode batch norm of `[R, C]` with the biased batch variance, updating the running
 /// statistics like burn's `BatchNorm` (momentum, detached).
 pub fn bn_train(bn: &BatchNorm, x: Tensor<2>) -> Tensor<2> {
-    bn_train_rows(bn, x, None)
+    bn_train_rows(bn, x, None, false)
 }
 
-/// [`bn_train`] where row `u` stands for `w[u]` identical rows of the full batch (`rows`:
-/// `([1, U] multiplicities, total rows)`): the statistics are those of the full batch.
-pub fn bn_train_rows(bn: &BatchNorm, x: Tensor<2>, rows: Option<(&Tensor<2>, usize)>) -> Tensor<2> {
+/// Row multiplicities of a de-duplicated batch: row `u` stands for `weight[u]` identical rows of
+/// a full batch of `total` rows.
+#[derive(Clone, Copy, Debug)]
+pub struct Rows<'a> {
+    /// `[1, U]` on the device.
+    pub weight: &'a Tensor<2>,
+    /// The same values on the host.
+    pub host: &'a [f32],
+    pub total: usize,
+}
+
+/// [`bn_train`] where, with `rows`, row `u` stands for `w[u]` identical rows of the full batch
+/// (the statistics are those of the full batch), followed by a ReLU when `then_relu`. On burn-flex it
+/// runs as one fused operation ([`super::fused`]); elsewhere composed from burn operations.
+pub fn bn_train_rows(bn: &BatchNorm, x: Tensor<2>, rows: Option<Rows>, then_relu: bool) -> Tensor<2> {
     let [_, c] = x.dims();
-    let mean_of = |t: Tensor<2>| match rows {
-        Some((w, n)) => w.clone().matmul(t) / n as f32,
-        None => t.mean_dim(0),
+    let host_rows = rows.map(|r| RowWeights {
+        weights: r.host,
+        total: r.total,
+    });
+    let (y, mean, var) = match bn_train_flex(&x, &bn.gamma.val(), &bn.beta.val(), host_rows, bn.epsilon, then_relu) {
+        Some(out) => (out.y, out.mean.reshape([1, c]), out.var.reshape([1, c])),
+        None => bn_train_composed(bn, x, rows, then_relu),
     };
-    let mean = mean_of(x.clone()); // [1, C]
-    let centred = x - mean.clone(); // [R, C]
-    let var = mean_of(centred.clone().square()); // [1, C]
-    let scale = bn.gamma.val().reshape([1, c]) / (var.clone() + bn.epsilon).sqrt(); // [1, C]
-    let y = centred * scale + bn.beta.val().reshape([1, c]);
     let m = bn.momentum;
     let rm = bn.running_mean.value_sync();
     let rv = bn.running_var.value_sync();
@@ -69,6 +82,69 @@ pub fn bn_train_rows(bn: &BatchNorm, x: Tensor<2>, rows: Option<(&Tensor<2>, usi
     y
 }
 
+/// [`bn_train_rows`] from burn operations: `(y, mean [1, C], variance [1, C])`.
+pub fn bn_train_composed(
+    bn: &BatchNorm,
+    x: Tensor<2>,
+    rows: Option<Rows>,
+    then_relu: bool,
+) -> (Tensor<2>, Tensor<2>, Tensor<2>) {
+    let [_, c] = x.dims();
+    let mean_of = |t: Tensor<2>| match rows {
+        Some(r) => r.weight.clone().matmul(t) / r.total as f32,
+        None => t.mean_dim(0),
+    };
+    let mean = mean_of(x.clone()); // [1, C]
+    let centred = x - mean.clone(); // [R, C]
+    let var = mean_of(centred.clone().square()); // [1, C]
+    let scale = bn.gamma.val().reshape([1, c]) / (var.clone() + bn.epsilon).sqrt(); // [1, C]
+    let y = centred * scale + bn.beta.val().reshape([1, c]);
+    (if then_relu { relu(y) } else { y }, mean, var)
+}
+
+/// `act(y + b)` per channel (one fused pass on plain flex).
+fn add_bias(y: Tensor<2>, b: Tensor<1>, act: Act) -> Tensor<2> {
+    if let Some(out) = add_bias_flex(&y, &b, act) {
+        return out;
+    }
+    let [_, c] = y.dims();
+    activate(y + b.reshape([1, c]), act)
+}
+
+/// `act(x·w + b)`: on plain flex the product goes straight into a fresh buffer and bias and
+/// activation follow in one pass; elsewhere burn's operations.
+pub fn linear(x: Tensor<2>, w: Tensor<2>, b: Option<Tensor<1>>, act: Act) -> Tensor<2> {
+    if let Some(out) = linear_flex(&x, &w, b.as_ref(), act) {
+        return out;
+    }
+    let [_, c] = w.dims();
+    let y = x.matmul(w);
+    let y = match b {
+        Some(b) => y + b.reshape([1, c]),
+        None => y,
+    };
+    activate(y, act)
+}
+
+/// `act(x)` with burn's operations.
+pub fn activate(x: Tensor<2>, act: Act) -> Tensor<2> {
+    match act {
+        Act::None => x,
+        Act::Relu => relu(x),
+        Act::Leaky(slope) => super::cost_volume::leaky_relu(x, slope),
+    }
+}
+
+/// The max over each row's `k` slots of the distinct-pair rows `h` (`[U, C]` → `[R, C]`), then
+/// ReLU when `then_relu`; one fused gather + max on plain flex.
+fn max_of_slots(h: Tensor<2>, g: &Grouping, r: usize, then_relu: bool) -> Tensor<2> {
+    if let Some(out) = gather_max_flex(&h, g, r, then_relu) {
+        return out;
+    }
+    let y = max_slots(h.select(0, g.pad.clone()), g.k, r);
+    if then_relu { relu(y) } else { y }
+}
+
 /// Batch norm of `[R, C]` in whichever mode `bn` is in.
 pub fn batch_norm(bn: &BatchNorm, x: Tensor<2>) -> Tensor<2> {
     if bn_is_training(bn, &x.device()) {
@@ -76,7 +152,7 @@ pub fn batch_norm(bn: &BatchNorm, x: Tensor<2>) -> Tensor<2> {
     } else {
         let [_, c] = x.dims();
         let (a, b) = bn_affine(bn);
-        x * a.reshape([1, c]) + b.reshape([1, c])
+        add_bias(x * a.reshape([1, c]), b, Act::None)
     }
 }
 
@@ -107,7 +183,7 @@ impl PointInput {
     /// `x·W` for `W`: `[C, D]`.
     pub fn matmul(&self, w: Tensor<2>) -> Tensor<2> {
         let Some((global, at)) = &self.global else {
-            return self.local.clone().matmul(w);
+            return linear(self.local.clone(), w, None, Act::None);
         };
         let [c, d] = w.dims();
         let [br, _] = self.local.dims();
@@ -119,9 +195,19 @@ impl PointInput {
             (_, end) if end == c => rows(0, at),
             (_, end) => Tensor::cat(vec![rows(0, at), rows(end, c)], 0),
         };
-        let y = self.local.clone().matmul(w_local); // [B·R, D]
+        let y = linear(self.local.clone(), w_local, None, Act::None); // [B·R, D]
         let yg = global.clone().matmul(rows(at, at + g)); // [B, D]
         (y.reshape([b, br / b, d]) + yg.reshape([b, 1, d])).reshape([br, d])
+    }
+
+    /// `act(x·W + b)` for `W`: `[C, D]`, `b`: `[D]`, the ReLU when `relu` (fused on plain flex
+    /// when there are no global columns).
+    pub fn matmul_bias(&self, w: Tensor<2>, b: Tensor<1>, relu_after: bool) -> Tensor<2> {
+        let act = if relu_after { Act::Relu } else { Act::None };
+        if self.global.is_none() {
+            return linear(self.local.clone(), w, Some(b), act);
+        }
+        add_bias(self.matmul(w), b, act)
     }
 
     /// The full `[B·R, C]` rows (global columns repeated), for the direct formulation.
@@ -160,36 +246,41 @@ impl ConvBnRelu {
     }
 
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        relu(self.forward_pre(x))
+        self.forward_rows(x, None, true)
     }
 
     /// Linear + batch norm, without the ReLU. In eval mode the batch norm is folded into the
     /// weight: `x·(W·diag(a)) + b`.
     pub fn forward_pre(&self, x: Tensor<2>) -> Tensor<2> {
-        self.forward_pre_rows(x, None)
+        self.forward_rows(x, None, false)
     }
 
     /// [`Self::forward`] on a [`PointInput`] (global columns multiplied once per cloud).
     pub fn forward_input(&self, x: &PointInput) -> Tensor<2> {
         let w = self.linear.weight.val();
-        relu(if bn_is_training(&self.bn, &x.local.device()) {
-            bn_train(&self.bn, x.matmul(w))
+        if bn_is_training(&self.bn, &x.local.device()) {
+            bn_train_rows(&self.bn, x.matmul(w), None, true)
         } else {
             let [_, c] = w.dims();
             let (a, b) = bn_affine(&self.bn);
-            x.matmul(w * a.reshape([1, c])) + b.reshape([1, c])
-        })
+            x.matmul_bias(w * a.reshape([1, c]), b, true)
+        }
     }
 
-    /// [`Self::forward_pre`] on de-duplicated rows (see [`bn_train_rows`]).
-    pub fn forward_pre_rows(&self, x: Tensor<2>, rows: Option<(&Tensor<2>, usize)>) -> Tensor<2> {
+    /// Linear + batch norm on de-duplicated rows (see [`bn_train_rows`]), ReLU when `relu_after`.
+    pub fn forward_rows(&self, x: Tensor<2>, rows: Option<Rows>, relu_after: bool) -> Tensor<2> {
         let w = self.linear.weight.val();
         if bn_is_training(&self.bn, &x.device()) {
-            bn_train_rows(&self.bn, x.matmul(w), rows)
+            bn_train_rows(&self.bn, x.matmul(w), rows, relu_after)
         } else {
             let [_, c] = w.dims();
             let (a, b) = bn_affine(&self.bn);
-            x.matmul(w * a.reshape([1, c])) + b.reshape([1, c])
+            linear(
+                x,
+                w * a.reshape([1, c]),
+                Some(b),
+                if relu_after { Act::Relu } else { Act::None },
+            )
         }
     }
 }
@@ -247,31 +338,36 @@ impl SetConvScale {
         let w = self.first.linear.weight.val(); // [3 + C, c0]
         let [_, c0] = w.dims();
         let training = bn_is_training(&self.first.bn, &xyz.device());
-        let rows = training.then_some((&g.weight, g.k * r));
+        let rows = training.then_some(Rows {
+            weight: &g.weight,
+            host: &g.weight_host,
+            total: g.k * r,
+        });
         let h = if training {
             let per_point = xyz_feat.matmul(w.clone()); // [R, c0]
             let centre = xyz.matmul(w.slice([0..3, 0..c0])); // [R, c0]
             let grouped = per_point.select(0, g.rows_j.clone()) - centre.select(0, g.rows_i.clone()); // [U, c0]
-            relu(bn_train_rows(&self.first.bn, grouped, rows)) // [U, c0]
+            bn_train_rows(&self.first.bn, grouped, rows, true) // [U, c0]
         } else {
             // Batch norm folded: W' = W·diag(a); the shift b joins the centre term.
             let (a, b) = bn_affine(&self.first.bn);
             let w = w * a.reshape([1, c0]);
             let per_point = xyz_feat.matmul(w.clone()); // [R, c0]
             let centre = xyz.matmul(w.slice([0..3, 0..c0])) - b.reshape([1, c0]); // [R, c0]
-            relu(per_point.select(0, g.rows_j.clone()) - centre.select(0, g.rows_i.clone())) // [U, c0]
+            gather_sub_flex(&per_point, &centre, g, true)
+                .unwrap_or_else(|| relu(per_point.select(0, g.rows_j.clone()) - centre.select(0, g.rows_i.clone()))) // [U, c0]
         };
         let mut h = h;
         let y = match self.mlp.split_last() {
             Some((last, rest)) => {
                 for layer in rest {
-                    h = relu(layer.forward_pre_rows(h, rows));
+                    h = layer.forward_rows(h, rows, true);
                 }
                 // ReLU is monotone: max_k relu(x) = relu(max_k x), on k× fewer values.
-                let pre = last.forward_pre_rows(h, rows); // [U, c]
-                relu(max_slots(pre.select(0, g.pad.clone()), g.k, r))
+                let pre = last.forward_rows(h, rows, false); // [U, c]
+                max_of_slots(pre, g, r, true)
             }
-            None => max_slots(h.select(0, g.pad.clone()), g.k, r),
+            None => max_of_slots(h, g, r, false),
         };
         self.post(y)
     }
@@ -312,6 +408,10 @@ pub struct Grouping {
     pub rows_i: Tensor<1, Int>,
     /// `[1, U]` how many of the `k` slots each pair fills.
     pub weight: Tensor<2>,
+    /// The same multiplicities on the host.
+    pub weight_host: std::sync::Arc<[f32]>,
+    /// `rows_j`, `rows_i` and `pad` on the host, for the fused inference kernels.
+    pub host: std::sync::Arc<HostGrouping>,
     /// `[k·R]` slot-major: the pair (row of `U`) each slot holds.
     pub pad: Tensor<1, Int>,
 }
@@ -346,6 +446,12 @@ impl Grouping {
             }
         }
         let u = rows_j.len();
+        let host = |v: &[i64]| v.iter().map(|&i| i as u32).collect::<Vec<u32>>();
+        let host = std::sync::Arc::new(HostGrouping {
+            rows_j: host(&rows_j),
+            rows_i: host(&rows_i),
+            pad: host(&pad),
+        });
         let int = |v: Vec<i64>| {
             let n = v.len();
             Tensor::<1, Int>::from_data(TensorData::new(v, [n]), device)
@@ -355,7 +461,9 @@ impl Grouping {
             slots: int(slots),
             rows_j: int(rows_j),
             rows_i: int(rows_i),
-            weight: Tensor::from_data(TensorData::new(weight, [1, u]), device),
+            weight: Tensor::from_data(TensorData::new(weight.clone(), [1, u]), device),
+            weight_host: weight.into(),
+            host,
             pad: int(pad),
         }
     }
@@ -364,6 +472,15 @@ impl Grouping {
     pub fn pairs(&self) -> usize {
         self.rows_j.dims()[0]
     }
+}
+
+/// [`Grouping`]'s index lists on the host (row numbers fit in `u32`: a batch has at most a few
+/// hundred thousand rows).
+#[derive(Debug, Default)]
+pub struct HostGrouping {
+    pub rows_j: Vec<u32>,
+    pub rows_i: Vec<u32>,
+    pub pad: Vec<u32>,
 }
 
 /// Max over the leading axis of a slot-major `[k·R, C]` tensor → `[R, C]`.

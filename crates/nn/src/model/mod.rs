@@ -2,6 +2,7 @@
 
 pub mod cost_volume;
 pub mod encoder;
+pub mod fused;
 pub mod heads;
 pub mod init;
 pub mod kabsch;

@@ -378,3 +378,122 @@ fn split_global_columns_multiply_like_dense_rows() {
         assert_eq!(row, glob);
     }
 }
+
+#[test]
+fn fused_batch_norm_equals_composed_with_row_weights() {
+    // The fused flex operation and the composed burn operations (the GPU path) on the same
+    // de-duplicated rows: output, statistics and the gradients of input, γ and β.
+    use burn::tensor::Distribution;
+    let ad = Device::flex().autodiff();
+    let mut init = init::Init::new(9, &ad);
+    let layer = encoder::ConvBnRelu::new(&mut init, 6, 700); // rows span more than one block
+    let (u, c) = (1100, 700);
+    let host: Vec<f32> = (0..u).map(|i| 1.0 + (i % 4) as f32).collect();
+    let total = host.iter().sum::<f32>() as usize;
+    let weight = Tensor::<2>::from_data(TensorData::new(host.clone(), [1, u]), &ad);
+    let rows = encoder::Rows {
+        weight: &weight,
+        host: &host,
+        total,
+    };
+    let x = (Tensor::<2>::random([u, c], Distribution::Normal(0.0, 1.0), &ad) * 2.0 - 0.5).require_grad();
+    let r = Tensor::<2>::random([u, c], Distribution::Normal(0.0, 1.0), &ad);
+    let bn = &layer.bn;
+    for then_relu in [false, true] {
+        let fused = fused::bn_train_flex(
+            &x,
+            &bn.gamma.val(),
+            &bn.beta.val(),
+            Some(kernels_rows(&rows)),
+            bn.epsilon,
+            then_relu,
+        )
+        .expect("flex autodiff takes the fused path");
+        let (y, mean, var) = encoder::bn_train_composed(bn, x.clone(), Some(rows), then_relu);
+        let ga = (fused.y.clone() * r.clone()).sum().backward();
+        let gb = (y.clone() * r.clone()).sum().backward();
+        assert!(rel_diff(&values(fused.y), &values(y)) < 1e-5);
+        assert!(rel_diff(&values(fused.mean), &values(mean.reshape([c]))) < 1e-5);
+        assert!(rel_diff(&values(fused.var), &values(var.reshape([c]))) < 1e-5);
+        macro_rules! grads {
+            ($g:expr) => {
+                [
+                    values(x.grad(&$g).unwrap()),
+                    values(bn.gamma.val().grad(&$g).unwrap()),
+                    values(bn.beta.val().grad(&$g).unwrap()),
+                ]
+            };
+        }
+        for (name, (a, b)) in ["x", "gamma", "beta"]
+            .iter()
+            .zip(grads!(ga).iter().zip(grads!(gb).iter()))
+        {
+            assert!(
+                rel_diff(a, b) < 1e-4,
+                "{name} grad {} (relu {then_relu})",
+                rel_diff(a, b)
+            );
+        }
+    }
+    // Not on the autodiff flex backend: no fused path (the caller composes).
+    let plain = x.clone().inner();
+    assert!(
+        fused::bn_train_flex(
+            &plain,
+            &bn.gamma.val().inner(),
+            &bn.beta.val().inner(),
+            None,
+            1e-5,
+            true
+        )
+        .is_none()
+    );
+}
+
+fn kernels_rows<'a>(rows: &encoder::Rows<'a>) -> crate::kernels::RowWeights<'a> {
+    crate::kernels::RowWeights {
+        weights: rows.host,
+        total: rows.total,
+    }
+}
+
+#[test]
+fn fused_inference_kernels_equal_burn_ops() {
+    use burn::tensor::Distribution;
+    let dev = Device::flex();
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let (n, k, c) = (120, 8, 33);
+    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n).iter().map(|p| [p[0], p[1], p[2]]).collect();
+    let g = encoder::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, &dev);
+    assert!(g.pairs() < n * k, "the ball query should pad some lists");
+    let p = Tensor::<2>::random([n, c], Distribution::Normal(0.0, 1.0), &dev);
+    let q = Tensor::<2>::random([n, c], Distribution::Normal(0.0, 1.0), &dev);
+    let b = Tensor::<1>::random([c], Distribution::Normal(0.0, 1.0), &dev);
+    for then_relu in [false, true] {
+        let act = |t: Tensor<2>| if then_relu { relu(t) } else { t };
+        let fused = fused::gather_sub_flex(&p, &q, &g, then_relu).expect("plain flex");
+        let burn_ops = act(p.clone().select(0, g.rows_j.clone()) - q.clone().select(0, g.rows_i.clone()));
+        assert_eq!(values(fused.clone()), values(burn_ops));
+        let fused_max = fused::gather_max_flex(&fused, &g, n, then_relu).expect("plain flex");
+        let burn_max = act(encoder::max_slots(fused.clone().select(0, g.pad.clone()), k, n));
+        assert_eq!(values(fused_max), values(burn_max));
+        let kind = if then_relu {
+            crate::kernels::Act::Relu
+        } else {
+            crate::kernels::Act::None
+        };
+        let fused_bias = fused::add_bias_flex(&p, &b, kind).expect("plain flex");
+        assert_eq!(values(fused_bias), values(act(p.clone() + b.clone().reshape([1, c]))));
+        let w = Tensor::<2>::random([c, 17], Distribution::Normal(0.0, 1.0), &dev);
+        let b17 = Tensor::<1>::random([17], Distribution::Normal(0.0, 1.0), &dev);
+        let fused_linear = fused::linear_flex(&p, &w, Some(&b17), kind).expect("plain flex");
+        let burn_linear = act(p.clone().matmul(w.clone()) + b17.reshape([1, 17]));
+        assert!(rel_diff(&values(fused_linear), &values(burn_linear)) < 1e-5);
+    }
+    // On the autodiff device the fused inference kernels step aside.
+    let ad = Device::flex().autodiff();
+    let pa = Tensor::<2>::from_data(p.into_data(), &ad);
+    assert!(fused::gather_sub_flex(&pa, &pa, &g, true).is_none());
+    assert!(fused::add_bias_flex(&pa, &Tensor::<1>::zeros([c], &ad), crate::kernels::Act::Relu).is_none());
+    assert!(fused::linear_flex(&pa, &pa.clone().transpose(), None, crate::kernels::Act::None).is_none());
+}
