@@ -25,7 +25,7 @@ use burn::tensor::activation::relu;
 
 use super::fused::{add_bias_flex, bn_train_flex, gather_max_flex, gather_sub_flex, linear_flex};
 use super::init::Init;
-use crate::kernels::{Act, RowWeights};
+use crate::kernels::Act;
 
 /// Whether `bn` normalises with batch statistics (autodiff device and training flag on), as
 /// burn's `BatchNorm::forward` decides.
@@ -55,7 +55,7 @@ pub struct Rows<'a> {
     /// `[1, U]` on the device.
     pub weight: &'a Tensor<2>,
     /// The same values on the host.
-    pub host: &'a [f32],
+    pub host: &'a std::sync::Arc<[f32]>,
     pub total: usize,
 }
 
@@ -64,10 +64,7 @@ pub struct Rows<'a> {
 /// runs as one fused operation ([`super::fused`]); elsewhere composed from burn operations.
 pub fn bn_train_rows(bn: &BatchNorm, x: Tensor<2>, rows: Option<Rows>, then_relu: bool) -> Tensor<2> {
     let [_, c] = x.dims();
-    let host_rows = rows.map(|r| RowWeights {
-        weights: r.host,
-        total: r.total,
-    });
+    let host_rows = rows.map(|r| (r.host, r.total));
     let (y, mean, var) = match bn_train_flex(&x, &bn.gamma.val(), &bn.beta.val(), host_rows, bn.epsilon, then_relu) {
         Some(out) => (out.y, out.mean.reshape([1, c]), out.var.reshape([1, c])),
         None => bn_train_composed(bn, x, rows, then_relu),

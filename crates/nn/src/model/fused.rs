@@ -14,6 +14,8 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, DispatchDevice, Flex};
+use std::sync::Arc;
+
 use burn::prelude::*;
 use burn::tensor::DType;
 
@@ -33,7 +35,7 @@ pub struct BnOutput {
 /// Row multiplicities owned by the backward state.
 #[derive(Clone, Debug)]
 struct OwnedRows {
-    weights: std::sync::Arc<[f32]>,
+    weights: Arc<[f32]>,
     total: usize,
 }
 
@@ -106,17 +108,21 @@ fn values(t: &FlexTensor) -> Vec<f32> {
     contiguous_f32(t.clone()).as_slice::<f32>().unwrap_or_default().to_vec()
 }
 
-/// Training-mode batch norm of `x` (`[U, C]`, row `u` counted `rows.weights[u]` times when
-/// given) with `gamma`, `beta`, `eps`, then ReLU when `relu`; `None` unless all three tensors are
-/// f32 on the autodiff flex backend.
+/// Training-mode batch norm of `x` (`[U, C]`; with `rows = (w, n)` row `u` stands for `w[u]`
+/// identical rows of a batch of `n`) with `gamma`, `beta`, `eps`, then ReLU when `relu`; `None`
+/// unless all three tensors are f32 on the autodiff flex backend.
 pub fn bn_train_flex(
     x: &Tensor<2>,
     gamma: &Tensor<1>,
     beta: &Tensor<1>,
-    rows: Option<RowWeights>,
+    rows: Option<(&Arc<[f32]>, usize)>,
     eps: f64,
     relu: bool,
 ) -> Option<BnOutput> {
+    let rows = rows.map(|(weights, total)| OwnedRows {
+        weights: Arc::clone(weights),
+        total,
+    });
     if [x.dtype(), gamma.dtype(), beta.dtype()]
         .iter()
         .any(|d| *d != DType::F32)
@@ -127,14 +133,14 @@ pub fn bn_train_flex(
     let ga = gamma.clone().try_into_primitive::<Ad>().ok()?;
     let ba = beta.clone().try_into_primitive::<Ad>().ok()?;
     let [u, c] = x.dims();
-    if rows.is_some_and(|r| r.weights.len() != u) {
+    if rows.as_ref().is_some_and(|r| r.weights.len() != u) {
         return None;
     }
     let xt = contiguous_f32(xa.primitive().clone());
     let gamma_v = values(ga.primitive());
     let beta_v = values(ba.primitive());
     let xv = xt.as_slice::<f32>()?;
-    let frame = kernels::bn_frame(xv, c, rows, &gamma_v, &beta_v, eps);
+    let frame = kernels::bn_frame(xv, c, rows.as_ref().map(OwnedRows::view), &gamma_v, &beta_v, eps);
     let y = flex(kernels::bn_apply(xv, c, &frame, relu), vec![u, c]);
     let device = x.device();
     let mean = Tensor::<1>::from_data(TensorData::new(frame.mean.clone(), [c]), &device);
@@ -148,10 +154,7 @@ pub fn bn_train_flex(
             let state = BnState {
                 x: xt,
                 c,
-                rows: rows.map(|r| OwnedRows {
-                    weights: r.weights.into(),
-                    total: r.total,
-                }),
+                rows,
                 gamma: gamma_v,
                 frame,
                 relu,

@@ -391,6 +391,7 @@ fn fused_batch_norm_equals_composed_with_row_weights() {
     let host: Vec<f32> = (0..u).map(|i| 1.0 + (i % 4) as f32).collect();
     let total = host.iter().sum::<f32>() as usize;
     let weight = Tensor::<2>::from_data(TensorData::new(host.clone(), [1, u]), &ad);
+    let host: std::sync::Arc<[f32]> = host.into();
     let rows = encoder::Rows {
         weight: &weight,
         host: &host,
@@ -404,7 +405,7 @@ fn fused_batch_norm_equals_composed_with_row_weights() {
             &x,
             &bn.gamma.val(),
             &bn.beta.val(),
-            Some(kernels_rows(&rows)),
+            Some((&host, total)),
             bn.epsilon,
             then_relu,
         )
@@ -448,13 +449,6 @@ fn fused_batch_norm_equals_composed_with_row_weights() {
         )
         .is_none()
     );
-}
-
-fn kernels_rows<'a>(rows: &encoder::Rows<'a>) -> crate::kernels::RowWeights<'a> {
-    crate::kernels::RowWeights {
-        weights: rows.host,
-        total: rows.total,
-    }
 }
 
 #[test]
