@@ -101,7 +101,7 @@ pub fn bn_frame(x: &[f32], c: usize, rows: Option<RowWeights>, gamma: &[f32], be
 
 /// `y = x·scale + shift` per channel, then ReLU when `relu`.
 pub fn bn_apply(x: &[f32], c: usize, frame: &BnFrame, relu: bool) -> Vec<f32> {
-    let act = if relu { Act::Relu } else { Act::None };
+    let act = Act::relu_if(relu);
     affine_act(x, c, Some(&frame.scale), &frame.shift, act)
 }
 
@@ -253,6 +253,11 @@ pub enum Act {
 }
 
 impl Act {
+    /// `Relu` when `relu`, else `None`.
+    pub fn relu_if(relu: bool) -> Self {
+        if relu { Act::Relu } else { Act::None }
+    }
+
     #[inline(always)]
     fn apply(self, v: f32) -> f32 {
         match self {
@@ -475,7 +480,7 @@ mod tests {
                     assert_eq!(out[n * c + ch], if relu { m.max(0.0) } else { m });
                 }
             }
-            let act = if relu { Act::Relu } else { Act::None };
+            let act = Act::relu_if(relu);
             let y = add_bias(&p, c, &[1.0, -2.0, 0.5], act);
             let v = p[c + 1] - 2.0;
             assert_eq!(y[c + 1], if relu { v.max(0.0) } else { v });

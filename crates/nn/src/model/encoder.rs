@@ -96,7 +96,7 @@ pub fn bn_train_composed(
     let var = mean_of(centred.clone().square()); // [1, C]
     let scale = bn.gamma.val().reshape([1, c]) / (var.clone() + bn.epsilon).sqrt(); // [1, C]
     let y = centred * scale + bn.beta.val().reshape([1, c]);
-    (if then_relu { relu(y) } else { y }, mean, var)
+    (activate(y, Act::relu_if(then_relu)), mean, var)
 }
 
 /// `act(y + b)` per channel (one fused pass on plain flex).
@@ -138,8 +138,7 @@ fn max_of_slots(h: Tensor<2>, g: &Grouping, r: usize, then_relu: bool) -> Tensor
     if let Some(out) = gather_max_flex(&h, g, r, then_relu) {
         return out;
     }
-    let y = max_slots(h.select(0, g.pad.clone()), g.k, r);
-    if then_relu { relu(y) } else { y }
+    activate(max_slots(h.select(0, g.pad.clone()), g.k, r), Act::relu_if(then_relu))
 }
 
 /// Batch norm of `[R, C]` in whichever mode `bn` is in.
@@ -200,7 +199,7 @@ impl PointInput {
     /// `act(x·W + b)` for `W`: `[C, D]`, `b`: `[D]`, the ReLU when `relu` (fused on plain flex
     /// when there are no global columns).
     pub fn matmul_bias(&self, w: Tensor<2>, b: Tensor<1>, relu_after: bool) -> Tensor<2> {
-        let act = if relu_after { Act::Relu } else { Act::None };
+        let act = Act::relu_if(relu_after);
         if self.global.is_none() {
             return linear(self.local.clone(), w, Some(b), act);
         }
@@ -272,12 +271,7 @@ impl ConvBnRelu {
         } else {
             let [_, c] = w.dims();
             let (a, b) = bn_affine(&self.bn);
-            linear(
-                x,
-                w * a.reshape([1, c]),
-                Some(b),
-                if relu_after { Act::Relu } else { Act::None },
-            )
+            linear(x, w * a.reshape([1, c]), Some(b), Act::relu_if(relu_after))
         }
     }
 }
