@@ -22,7 +22,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// The whole chain on simulated data: simulate, prepare, statistics and pictures.
+    /// The whole chain on simulated data: simulate, prepare, train CMFlow and RaFlow, evaluate (with ICP), report.
     Demo(commands::demo::Args),
     /// Simulate a multi-sensor drive and write it in the View-of-Delft layout with exact ground truth.
     Simulate(commands::simulate::Args),

@@ -98,6 +98,31 @@ fn errors_are_reported_without_panicking() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("no split manifest"));
 }
 
+/// Without the `rerun` feature, `viz --rerun` says how to get it, before reading anything.
+#[cfg(not(feature = "rerun"))]
+#[test]
+fn viz_rerun_without_the_feature_says_how_to_build_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let rrd = dir.path().join("scenes.rrd");
+    let out = cmflow(&[
+        "viz",
+        "--run",
+        "no-run",
+        "--store",
+        "no-store",
+        "--all",
+        "--rerun",
+        rrd.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("--features rerun") && !stderr.contains("panicked"),
+        "{stderr}"
+    );
+    assert!(!rrd.exists());
+}
+
 #[test]
 fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     let dir = tempfile::tempdir().unwrap();

@@ -1,6 +1,7 @@
 //! Pictures for cmflow, written as PNG: a bird's-eye-view (BEV) scatter of points with
 //! per-point colours and optional arrows, the Middlebury optical-flow colour wheel, and
-//! points drawn over a camera image, and line plots (loss curves, trajectories).
+//! points drawn over a camera image, and line plots (loss curves, trajectories); with the
+//! `rerun` feature, the same scenes as a rerun recording.
 //!
 //! Drawing is done on a plain RGB [`Canvas`] with a few primitives (pixels, lines, discs),
 //! which keeps this crate free of font and plotting dependencies. Every PNG is written
@@ -12,6 +13,8 @@ mod colors;
 mod flow_wheel;
 mod overlay;
 mod plot;
+#[cfg(feature = "rerun")]
+mod recording;
 
 pub use bev::{Arrow, BevPoint, BevView, bev_scatter};
 pub use canvas::{Canvas, hstack};
@@ -19,6 +22,8 @@ pub use colors::{Color, heat_color, palette};
 pub use flow_wheel::{flow_color, flow_to_rgb};
 pub use overlay::{ImagePoint, overlay_points};
 pub use plot::{PlotSpec, Series, line_plot};
+#[cfg(feature = "rerun")]
+pub use recording::{CameraScene, RadarScene, Recording};
 
 use std::path::{Path, PathBuf};
 
@@ -29,6 +34,8 @@ pub enum VizError {
     Encode { path: PathBuf, message: String },
     #[error(transparent)]
     Write(#[from] cmflow_vod::VodError),
+    #[error("{path}: rerun recording: {message}")]
+    Recording { path: PathBuf, message: String },
     #[error("image buffer has {got} bytes, expected {width}×{height}×3 = {expected}")]
     BufferSize {
         width: u32,

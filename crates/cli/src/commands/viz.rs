@@ -29,9 +29,14 @@ pub struct Args {
     /// Every sample of the split, into the folder `--out`.
     #[arg(long)]
     all: bool,
-    /// PNG file (with --sample) or folder (with --all).
+    /// PNG file (with --sample) or folder (with --all: one picture per sample and a trajectory
+    /// plot per clip).
+    #[arg(long, required_unless_present = "rerun")]
+    out: Option<PathBuf>,
+    /// Also (or instead) write the same scenes, and the trajectories, as one rerun recording
+    /// (`.rrd`, open with `rerun FILE.rrd`); needs a build with `--features rerun`.
     #[arg(long)]
-    out: PathBuf,
+    rerun: Option<PathBuf>,
 }
 
 const PANEL_HEIGHT: u32 = 640;
@@ -88,25 +93,64 @@ const ARROW_GAIN: f32 = 5.0;
 /// Object motion below this (m per frame) is drawn as static.
 const MOTION_FLOOR: f32 = 0.05;
 
-fn flow_panel(sample: &Sample, prediction: &Prediction, view: &BevView) -> Canvas {
+/// What a sample's pictures show, worked out once for the PNG panels and the rerun recording.
+struct SceneLook {
+    /// Colour of each pc1 point in the flow view: wheel colour of its own motion, or `PC1`.
+    flow_colours: Vec<[u8; 3]>,
+    /// The points seen moving: (pc1 index, own motion, wheel colour).
+    moving: Vec<(usize, [f32; 3], [u8; 3])>,
+    /// Colour of each pc1 point by predicted vs true motion.
+    motion_colours: Vec<[u8; 3]>,
+}
+
+fn scene_look(sample: &Sample, prediction: &Prediction) -> SceneLook {
     let motion = object_flow(sample, prediction);
     let max = motion.iter().map(|f| f[0].hypot(f[1])).fold(0.1f32, f32::max);
-    let mut points: Vec<BevPoint> = sample.pc2.iter().map(|p| dot(p[0], p[1], PC2, 2.0)).collect();
-    let mut arrows = Vec::new();
-    for (p, m) in sample.pc1.iter().zip(&motion) {
+    let mut flow_colours = Vec::with_capacity(motion.len());
+    let mut moving = Vec::new();
+    for (i, m) in motion.iter().enumerate() {
         if m[0].hypot(m[1]) < MOTION_FLOOR {
-            points.push(dot(p[0], p[1], PC1, 2.0));
+            flow_colours.push(PC1);
             continue;
         }
         // Wheel colour of the BEV motion: screen right = −y, screen down = −x.
         let colour = flow_color(-m[1], -m[0], max);
-        points.push(dot(p[0], p[1], colour, 3.0));
-        arrows.push(Arrow {
-            from: (f64::from(p[0]), f64::from(p[1])),
-            to: (f64::from(p[0] + ARROW_GAIN * m[0]), f64::from(p[1] + ARROW_GAIN * m[1])),
-            color: colour,
-        });
+        flow_colours.push(colour);
+        moving.push((i, *m, colour));
     }
+    SceneLook {
+        flow_colours,
+        moving,
+        motion_colours: point_colours(sample, prediction),
+    }
+}
+
+fn flow_panel(sample: &Sample, look: &SceneLook, view: &BevView) -> Canvas {
+    let mut points: Vec<BevPoint> = sample.pc2.iter().map(|p| dot(p[0], p[1], PC2, 2.0)).collect();
+    points.extend(
+        sample
+            .pc1
+            .iter()
+            .zip(&look.flow_colours)
+            .map(|(p, c)| dot(p[0], p[1], *c, 2.0)),
+    );
+    // The moving points again on top, larger.
+    points.extend(look.moving.iter().map(|(i, _, c)| {
+        let p = sample.pc1[*i];
+        dot(p[0], p[1], *c, 3.0)
+    }));
+    let arrows: Vec<Arrow> = look
+        .moving
+        .iter()
+        .map(|(i, m, colour)| {
+            let p = sample.pc1[*i];
+            Arrow {
+                from: (f64::from(p[0]), f64::from(p[1])),
+                to: (f64::from(p[0] + ARROW_GAIN * m[0]), f64::from(p[1] + ARROW_GAIN * m[1])),
+                color: *colour,
+            }
+        })
+        .collect();
     bev_scatter(&points, &arrows, view)
 }
 
@@ -139,18 +183,21 @@ fn motion_panel(sample: &Sample, colours: &[[u8; 3]], view: &BevView) -> Canvas 
     bev_scatter(&points, &[], view)
 }
 
-/// The radar points over the frame-1 camera image; `None` when the log has no image.
-fn camera_panel(source: &Path, sample: &Sample, colours: &[[u8; 3]]) -> anyhow::Result<Option<Canvas>> {
+/// The frame-1 camera image of a sample and its radar points projected on it, coloured by
+/// motion; `None` when the log has no image.
+struct CameraView {
+    image_path: PathBuf,
+    points: Vec<ImagePoint>,
+}
+
+fn camera_view(source: &Path, sample: &Sample, colours: &[[u8; 3]]) -> anyhow::Result<Option<CameraView>> {
     let layout = VodLayout::new(source);
     let image_path = layout.image(sample.info.frame1);
     if !image_path.is_file() {
         return Ok(None);
     }
     let calib = read_calib(&layout.radar_calib(sample.info.frame1))?;
-    let img = image::open(&image_path)
-        .with_context(|| format!("{}: cannot decode the camera image", image_path.display()))?
-        .to_rgb8();
-    let points: Vec<ImagePoint> = sample
+    let points = sample
         .pc1
         .iter()
         .zip(colours)
@@ -163,26 +210,38 @@ fn camera_panel(source: &Path, sample: &Sample, colours: &[[u8; 3]]) -> anyhow::
             })
         })
         .collect();
+    Ok(Some(CameraView { image_path, points }))
+}
+
+fn camera_panel(camera: &CameraView) -> anyhow::Result<Canvas> {
+    let img = image::open(&camera.image_path)
+        .with_context(|| format!("{}: cannot decode the camera image", camera.image_path.display()))?
+        .to_rgb8();
     let radius = f64::from(img.width()) / 300.0;
-    Ok(Some(overlay_points(
+    Ok(overlay_points(
         img.width(),
         img.height(),
         img.as_raw(),
-        &points,
+        &camera.points,
         radius,
-    )?))
+    )?)
 }
 
 /// Writes the picture of one sample.
 pub fn sample_picture(source: &Path, sample: &Sample, prediction: &Prediction, path: &Path) -> anyhow::Result<()> {
+    let look = scene_look(sample, prediction);
+    let camera = camera_view(source, sample, &look.motion_colours)?;
+    write_picture(sample, &look, camera.as_ref(), path)
+}
+
+fn write_picture(sample: &Sample, look: &SceneLook, camera: Option<&CameraView>, path: &Path) -> anyhow::Result<()> {
     let view = view_of(sample);
-    let colours = point_colours(sample, prediction);
     let mut panels = vec![
-        flow_panel(sample, prediction, &view),
-        motion_panel(sample, &colours, &view),
+        flow_panel(sample, look, &view),
+        motion_panel(sample, &look.motion_colours, &view),
     ];
-    if let Some(camera) = camera_panel(source, sample, &colours)? {
-        panels.push(camera);
+    if let Some(camera) = camera {
+        panels.push(camera_panel(camera)?);
     }
     hstack(&panels, PANEL_HEIGHT, [0, 0, 0]).write_png(path)?;
     Ok(())
@@ -195,7 +254,31 @@ pub const LEGEND: &str = "Left: bird's-eye view (forward up, grid 10 m), pc2 gre
                           motion segmentation — red moving (correct), yellow predicted moving but static, magenta \
                           missed moving, blue static. Right: the same colours on the camera image.";
 
+/// Where the pictures of a run go.
+enum Target<'a> {
+    /// `--sample` with `--out FILE.png`.
+    File(&'a Path),
+    /// `--all` with `--out DIR`.
+    Folder(&'a Path),
+}
+
+impl Target<'_> {
+    fn picture_of(&self, sample: &Sample) -> PathBuf {
+        match self {
+            Self::File(path) => path.to_path_buf(),
+            Self::Folder(dir) => dir.join(format!("{}.png", sample.info.id.replace('/', "_"))),
+        }
+    }
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
+    #[cfg(not(feature = "rerun"))]
+    if args.rerun.is_some() {
+        anyhow::bail!(
+            "--rerun: this cmflow was built without the `rerun` feature; rebuild with \
+             `cargo build --release --features rerun` (adds about 8 minutes to a clean build)"
+        );
+    }
     let store = SampleStore::new(&args.store);
     let source = PathBuf::from(store.read_manifest(args.split)?.source);
     let mut samples = scoring::load_split(&args.store, args.split)?;
@@ -208,14 +291,104 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         checkpoint: None,
     };
     let scored = scoring::score(&method, &samples, "viz")?;
-    for (s, p) in samples.iter().zip(&scored.predictions) {
-        let path = if args.all {
-            args.out.join(format!("{}.png", s.info.id.replace('/', "_")))
+    let target = args.out.as_deref().map(|out| {
+        if args.all {
+            Target::Folder(out)
         } else {
-            args.out.clone()
-        };
-        sample_picture(&source, s, p, &path)?;
+            Target::File(out)
+        }
+    });
+    #[cfg(feature = "rerun")]
+    let recording = args
+        .rerun
+        .as_deref()
+        .map(|path| cmflow_viz::Recording::create(path, "cmflow"))
+        .transpose()?;
+    for (s, p) in samples.iter().zip(&scored.predictions) {
+        let look = scene_look(s, p);
+        let camera = camera_view(&source, s, &look.motion_colours)?;
+        if let Some(target) = &target {
+            write_picture(s, &look, camera.as_ref(), &target.picture_of(s))?;
+        }
+        #[cfg(feature = "rerun")]
+        if let Some(recording) = &recording {
+            let xyz = |cloud: &[[f32; 5]]| -> Vec<[f32; 3]> { cloud.iter().map(|p| [p[0], p[1], p[2]]).collect() };
+            let clouds = [xyz(&s.pc1), xyz(&s.pc2)];
+            recording.log_scene(&rerun_scene(s, &clouds, p, &look, camera.as_ref()))?;
+        }
     }
-    println!("{} picture(s) in {}\n{LEGEND}", samples.len(), args.out.display());
+    let trajectories = scoring::clip_trajectories(&samples, &scored.predictions)?;
+    if let Some(Target::Folder(dir)) = &target {
+        for t in &trajectories {
+            let path = dir.join(format!("trajectory_{}.png", t.clip.replace('/', "_")));
+            scoring::plot_trajectory(
+                &path,
+                &t.clip,
+                &[("recorded", &t.recorded), ("predicted", &t.predicted)],
+            )?;
+        }
+        println!(
+            "{} picture(s) and {} trajectory plot(s) in {}",
+            samples.len(),
+            trajectories.len(),
+            dir.display()
+        );
+    }
+    if let Some(Target::File(path)) = &target {
+        println!("picture: {}", path.display());
+    }
+    #[cfg(feature = "rerun")]
+    if let Some(recording) = recording {
+        for t in &trajectories {
+            recording.log_trajectory(&t.clip, "recorded", &positions(&t.recorded), [200, 200, 200])?;
+            recording.log_trajectory(&t.clip, "predicted", &positions(&t.predicted), [255, 140, 0])?;
+        }
+        let path = recording.finish()?;
+        println!(
+            "rerun recording of {} sample(s): {} (open with `rerun {}`)",
+            samples.len(),
+            path.display(),
+            path.display()
+        );
+    }
+    println!("{LEGEND}");
     Ok(())
 }
+
+/// The translation of each pose (row-major 4×4), metres.
+#[cfg(feature = "rerun")]
+fn positions(poses: &[[f64; 16]]) -> Vec<[f32; 3]> {
+    poses.iter().map(|p| [p[3] as f32, p[7] as f32, p[11] as f32]).collect()
+}
+
+#[cfg(feature = "rerun")]
+fn rerun_scene<'a>(
+    sample: &'a Sample,
+    clouds: &'a [Vec<[f32; 3]>; 2],
+    prediction: &'a Prediction,
+    look: &'a SceneLook,
+    camera: Option<&'a CameraView>,
+) -> cmflow_viz::RadarScene<'a> {
+    cmflow_viz::RadarScene {
+        frame: i64::from(sample.info.frame1),
+        title: &sample.info.id,
+        pc1: &clouds[0],
+        pc2: &clouds[1],
+        flow: &prediction.flow,
+        flow_colours: &look.flow_colours,
+        motion_arrows: &look.moving,
+        motion_colours: &look.motion_colours,
+        legend: RERUN_LEGEND,
+        camera: camera.map(|c| cmflow_viz::CameraScene {
+            image_file: &c.image_path,
+            points: &c.points,
+        }),
+    }
+}
+
+/// The recording's colour key (its entities are listed in `cmflow_viz::Recording`'s docs).
+#[cfg(feature = "rerun")]
+const RERUN_LEGEND: &str = "world/pc1: blue where the predicted flow is the ego motion, else the flow-wheel colour of \
+                            the point's own motion (arrows in world/object_motion, true length). world/pc2 grey, \
+                            world/warped_pc1 green (pc1 + predicted flow). world/motion and camera/image/radar: red \
+                            moving (correct), yellow predicted moving but static, magenta missed moving, blue static.";
