@@ -151,6 +151,13 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
         report.contains("## Test split results") && report.contains("## Sample store"),
         "{report}"
     );
+    // Prose paragraphs read as prose: no source-code indentation leaked into a sentence.
+    for line in report
+        .lines()
+        .filter(|l| !l.starts_with(['|', ' ']) && !l.contains("clips"))
+    {
+        assert!(!line.contains("   "), "{line}");
+    }
     // The results table parses and has one finite EPE per method.
     let table = cmflow_eval::parse_markdown_table(&report);
     let methods: Vec<&str> = table[1..].iter().map(|row| row[0].as_str()).collect();

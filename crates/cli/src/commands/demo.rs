@@ -291,7 +291,9 @@ fn render_report(p: &ReportParts) -> anyhow::Result<String> {
     writeln!(md, "# cmflow demo\n")?;
     writeln!(
         md,
-        "Simulated `{}` drive (seed {}) → samples with cross-modal pseudo labels → CMFlow (small,          losses o,l,c) and RaFlow (small, self-supervised losses) trained {} epochs each → scored on          the test split against ICP. This invocation took {:.0} s (stages finished by an earlier run \
+        "Simulated `{}` drive (seed {}) → samples with cross-modal pseudo labels → CMFlow (small, \
+         losses o,l,c) and RaFlow (small, self-supervised losses) trained {} epochs each → scored on \
+         the test split against ICP. This invocation took {:.0} s (stages finished by an earlier run \
          are reused).\n",
         p.args.preset, p.args.seed, p.args.epochs, p.seconds
     )?;
@@ -299,7 +301,9 @@ fn render_report(p: &ReportParts) -> anyhow::Result<String> {
     writeln!(md, "{}\n", p.table)?;
     writeln!(
         md,
-        "Metrics as SPEC §5 (per frame, averaged over frames); RNE divides each error by the radar/LiDAR          resolution ratio; segmentation's positive class is static. The ego-motion oracle uses the recorded          ego motion as every point's flow: what a method that only gets the static world right can reach.\n"
+        "Metrics as SPEC §5 (per frame, averaged over frames); RNE divides each error by the radar/LiDAR \
+         resolution ratio; segmentation's positive class is static. The ego-motion oracle uses the recorded \
+         ego motion as every point's flow: what a method that only gets the static world right can reach.\n"
     )?;
     for (name, s) in p.scored {
         writeln!(md, "- {name}: {:.1} ms per frame pair", 1e3 * s.seconds_per_frame)?;
