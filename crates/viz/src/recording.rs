@@ -72,16 +72,7 @@ impl Recording {
     /// Starts a recording that [`Recording::finish`] will place at `path`; `application` names it
     /// in the viewer.
     pub fn create(path: &Path, application: &'static str) -> Result<Self, VizError> {
-        let parent = path
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        std::fs::create_dir_all(parent).map_err(|e| rerun_error(parent, e))?;
-        let name = path
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        let tmp = parent.join(format!(".{name}.{}.tmp", std::process::id()));
+        let tmp = cmflow_vod::temp_path_beside(path)?;
         let stream = RecordingStreamBuilder::new(application)
             .save(&tmp)
             .map_err(|e| rerun_error(path, e))?;

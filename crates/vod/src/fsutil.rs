@@ -1,12 +1,11 @@
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::{Result, VodError};
 
-/// Writes `bytes` to `path` atomically: a temporary file in the same folder, flushed, then
-/// renamed over the target, so a reader never sees a half-written file and a killed run
-/// leaves at most a stray `.tmp` file. Parent folders are created.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+/// The temporary name next to `path` that an atomic write goes through (`.NAME.PID.tmp` in the
+/// same folder, so the final rename stays on one file system). Parent folders are created.
+pub fn temp_path_beside(path: &Path) -> Result<PathBuf> {
     let parent = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -16,7 +15,14 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         .file_name()
         .ok_or_else(|| VodError::format(path, "not a file path"))?
         .to_string_lossy();
-    let tmp = parent.join(format!(".{name}.{}.tmp", std::process::id()));
+    Ok(parent.join(format!(".{name}.{}.tmp", std::process::id())))
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file in the same folder, flushed, then
+/// renamed over the target, so a reader never sees a half-written file and a killed run
+/// leaves at most a stray `.tmp` file. Parent folders are created.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = temp_path_beside(path)?;
     let result = (|| {
         let mut file = std::fs::File::create(&tmp)?;
         file.write_all(bytes)?;

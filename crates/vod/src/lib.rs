@@ -21,7 +21,7 @@ pub use calib::{read_calib, write_calib};
 pub use clips::{ClipRange, ClipSet, Split, builtin_cmflow_clips};
 pub use error::VodError;
 pub use flo::{FlowField, read_flo, write_flo};
-pub use fsutil::write_atomic;
+pub use fsutil::{temp_path_beside, write_atomic};
 pub use image_io::{image_size, write_jpeg};
 pub use labels::{LabelColumns, ObjectClass, ObjectLabel, parse_label_line, read_labels, write_labels};
 pub use layout::{FrameId, VodLayout, frame_name};
