@@ -95,8 +95,6 @@ const MOTION_FLOOR: f32 = 0.05;
 
 /// What a sample's pictures show, worked out once for the PNG panels and the rerun recording.
 struct SceneLook {
-    /// Colour of each pc1 point in the flow view: wheel colour of its own motion, or `PC1`.
-    flow_colours: Vec<[u8; 3]>,
     /// The points seen moving: (pc1 index, own motion, wheel colour).
     moving: Vec<(usize, [f32; 3], [u8; 3])>,
     /// Colour of each pc1 point by predicted vs true motion.
@@ -106,35 +104,38 @@ struct SceneLook {
 fn scene_look(sample: &Sample, prediction: &Prediction) -> SceneLook {
     let motion = object_flow(sample, prediction);
     let max = motion.iter().map(|f| f[0].hypot(f[1])).fold(0.1f32, f32::max);
-    let mut flow_colours = Vec::with_capacity(motion.len());
     let mut moving = Vec::new();
     for (i, m) in motion.iter().enumerate() {
         if m[0].hypot(m[1]) < MOTION_FLOOR {
-            flow_colours.push(PC1);
             continue;
         }
         // Wheel colour of the BEV motion: screen right = −y, screen down = −x.
         let colour = flow_color(-m[1], -m[0], max);
-        flow_colours.push(colour);
         moving.push((i, *m, colour));
     }
     SceneLook {
-        flow_colours,
         moving,
         motion_colours: point_colours(sample, prediction),
     }
 }
 
+impl SceneLook {
+    /// Colour of each of `n` pc1 points in the flow view: `PC1`, or the wheel colour of a moving
+    /// point.
+    #[cfg(feature = "rerun")]
+    fn flow_colours(&self, n: usize) -> Vec<[u8; 3]> {
+        let mut colours = vec![PC1; n];
+        for (i, _, c) in &self.moving {
+            colours[*i] = *c;
+        }
+        colours
+    }
+}
+
 fn flow_panel(sample: &Sample, look: &SceneLook, view: &BevView) -> Canvas {
     let mut points: Vec<BevPoint> = sample.pc2.iter().map(|p| dot(p[0], p[1], PC2, 2.0)).collect();
-    points.extend(
-        sample
-            .pc1
-            .iter()
-            .zip(&look.flow_colours)
-            .map(|(p, c)| dot(p[0], p[1], *c, 2.0)),
-    );
-    // The moving points again on top, larger.
+    points.extend(sample.pc1.iter().map(|p| dot(p[0], p[1], PC1, 2.0)));
+    // The moving points on top, larger, in their wheel colour (covering their blue dot).
     points.extend(look.moving.iter().map(|(i, _, c)| {
         let p = sample.pc1[*i];
         dot(p[0], p[1], *c, 3.0)
@@ -314,7 +315,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if let Some(recording) = &recording {
             let xyz = |cloud: &[[f32; 5]]| -> Vec<[f32; 3]> { cloud.iter().map(|p| [p[0], p[1], p[2]]).collect() };
             let clouds = [xyz(&s.pc1), xyz(&s.pc2)];
-            recording.log_scene(&rerun_scene(s, &clouds, p, &look, camera.as_ref()))?;
+            let flow_colours = look.flow_colours(s.pc1.len());
+            recording.log_scene(&rerun_scene(s, &clouds, &flow_colours, p, &look, camera.as_ref()))?;
         }
     }
     let trajectories = scoring::clip_trajectories(&samples, &scored.predictions)?;
@@ -365,6 +367,7 @@ fn positions(poses: &[[f64; 16]]) -> Vec<[f32; 3]> {
 fn rerun_scene<'a>(
     sample: &'a Sample,
     clouds: &'a [Vec<[f32; 3]>; 2],
+    flow_colours: &'a [[u8; 3]],
     prediction: &'a Prediction,
     look: &'a SceneLook,
     camera: Option<&'a CameraView>,
@@ -375,7 +378,7 @@ fn rerun_scene<'a>(
         pc1: &clouds[0],
         pc2: &clouds[1],
         flow: &prediction.flow,
-        flow_colours: &look.flow_colours,
+        flow_colours,
         motion_arrows: &look.moving,
         motion_colours: &look.motion_colours,
         legend: RERUN_LEGEND,
