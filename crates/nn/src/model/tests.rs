@@ -27,8 +27,64 @@ pub(crate) fn random_input(seed: u64, b: usize, n: usize, m: usize, cfg: &ModelC
     pair_input(&r1, &r2, &vec![0.1; b], &cfg.neighbor_spec(), device).unwrap()
 }
 
+/// A tensor of standard-normal draws from a seeded stream (Box–Muller), so that every test
+/// input is the same on every run and machine; burn's `Tensor::random` draws from an unseeded
+/// global generator.
+fn normal<const D: usize>(seed: u64, shape: [usize; D], device: &Device) -> Tensor<D> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let len: usize = shape.iter().product();
+    let draws: Vec<f32> = (0..len)
+        .map(|_| {
+            let u1: f64 = 1.0 - rng.random::<f64>(); // (0, 1]: the logarithm stays finite
+            let u2: f64 = rng.random();
+            ((-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()) as f32
+        })
+        .collect();
+    Tensor::from_data(TensorData::new(draws, shape), device)
+}
+
 fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_to_vec::<f32>().unwrap()
+}
+
+/// `r` with its entries set to zero where the pre-activation `pre` lies within `width` of
+/// ReLU's kink. Two paths that round differently may put such an entry on different sides of
+/// the kink and so disagree on its gradient by the whole upstream value; with a zero upstream
+/// value there, the side taken no longer matters, while every other entry (all but a tiny
+/// share, asserted) still checks the gradient.
+fn vanish_near_kink(r: Tensor<2>, pre: &[f32], width: f32) -> Tensor<2> {
+    let mask: Vec<f32> = pre.iter().map(|p| if p.abs() < width { 0.0 } else { 1.0 }).collect();
+    let zeroed = mask.iter().filter(|m| **m == 0.0).count();
+    assert!(
+        zeroed * 100 < pre.len(),
+        "{zeroed} of {} entries near the kink: the test no longer checks much",
+        pre.len()
+    );
+    let (shape, device) = (r.dims(), r.device());
+    r * Tensor::<2>::from_data(TensorData::new(mask, shape), &device)
+}
+
+/// Batch-norm pre-activations in f64 on the host: row `u` of `x` (`[U, C]`, row-major) stands
+/// for `weight[u]` identical rows; biased variance, as in training mode.
+fn bn_pre_activation(x: &[f32], weight: &[f32], c: usize, gamma: &[f32], beta: &[f32], eps: f64) -> Vec<f32> {
+    let total: f64 = weight.iter().map(|w| *w as f64).sum();
+    let mut out = vec![0.0f32; x.len()];
+    for j in 0..c {
+        let column = || {
+            x.iter()
+                .skip(j)
+                .step_by(c)
+                .map(|v| *v as f64)
+                .zip(weight.iter().map(|w| *w as f64))
+        };
+        let mean = column().map(|(v, w)| v * w).sum::<f64>() / total;
+        let var = column().map(|(v, w)| w * (v - mean).powi(2)).sum::<f64>() / total;
+        let scale = gamma[j] as f64 / (var + eps).sqrt();
+        for (u, (v, _)) in column().enumerate() {
+            out[u * c + j] = ((v - mean) * scale + beta[j] as f64) as f32;
+        }
+    }
+    out
 }
 
 fn rel_diff(a: &[f32], b: &[f32]) -> f32 {
@@ -185,12 +241,17 @@ fn gru_cell_follows_pytorch_equations() {
 
 #[test]
 fn custom_batch_norm_matches_burn() {
-    use burn::tensor::Distribution;
     let ad = Device::flex().autodiff();
     let mut init = init::Init::new(4, &ad);
     let layer = encoder::ConvBnRelu::new(&mut init, 7, 5);
-    let x = (Tensor::<2>::random([300, 7], Distribution::Normal(0.0, 1.0), &ad) * 3.0 + 2.0).require_grad();
-    let r = Tensor::<2>::random([300, 5], Distribution::Normal(0.0, 1.0), &ad);
+    let x = (normal::<2>(101, [300, 7], &ad) * 3.0 + 2.0).require_grad();
+    // The pre-activations, from an identical layer (this one's running statistics must see
+    // exactly one update).
+    let pre = {
+        let twin = encoder::ConvBnRelu::new(&mut init::Init::new(4, &ad), 7, 5);
+        values(twin.bn.forward(twin.linear.forward(x.clone())))
+    };
+    let r = vanish_near_kink(normal::<2>(102, [300, 5], &ad), &pre, 1e-3);
     // Training mode: output, input gradient and running statistics against burn's BatchNorm.
     let ours = layer.forward(x.clone());
     let gx_ours = x.grad(&(ours.clone() * r.clone()).sum().backward()).unwrap();
@@ -332,7 +393,7 @@ fn deduplicated_training_gradients_equal_direct() {
     assert!(g.pairs() < n * k);
     let xyz = crate::batch::tensor3(&[pts], &dev).reshape([n, 3]);
     let f = Tensor::<2>::from_data(TensorData::new(feat, [n, 4]), &dev).require_grad();
-    let r = Tensor::<2>::random([n, 8], burn::tensor::Distribution::Normal(0.0, 1.0), &dev);
+    let r = normal::<2>(103, [n, 8], &dev);
     let xf = Tensor::cat(vec![xyz.clone(), f.clone()], 1);
     let ga = (scale.forward(xyz.clone(), xf, &g) * r.clone()).sum().backward();
     let gb = (scale.forward_direct(xyz, f.clone(), &g) * r).sum().backward();
@@ -348,7 +409,7 @@ fn max_over_slots_matches_max_dim() {
     for k in [1usize, 2, 3, 5, 8, 32] {
         let (r, c) = (7, 3);
         let dev = Device::flex();
-        let x = Tensor::<2>::random([k * r, c], burn::tensor::Distribution::Normal(0.0, 1.0), &dev);
+        let x = normal::<2>(104, [k * r, c], &dev);
         let expect = values(x.clone().reshape([k, r * c]).max_dim(0).reshape([r, c]));
         assert_eq!(values(encoder::max_slots(x.clone(), k, r)), expect, "k = {k}");
         let ad = Device::flex().autodiff();
@@ -359,15 +420,14 @@ fn max_over_slots_matches_max_dim() {
 
 #[test]
 fn split_global_columns_multiply_like_dense_rows() {
-    use burn::tensor::Distribution::Normal;
     let dev = Device::flex();
     let (b, r) = (3, 5);
     for (cl, g, at) in [(4usize, 2usize, 0usize), (4, 2, 1), (4, 2, 4), (0, 3, 0)] {
         let x = encoder::PointInput {
-            local: Tensor::<2>::random([b * r, cl], Normal(0.0, 1.0), &dev),
-            global: Some((Tensor::<2>::random([b, g], Normal(0.0, 1.0), &dev), at)),
+            local: normal::<2>(105, [b * r, cl], &dev),
+            global: Some((normal::<2>(106, [b, g], &dev), at)),
         };
-        let w = Tensor::<2>::random([cl + g, 6], Normal(0.0, 1.0), &dev);
+        let w = normal::<2>(107, [cl + g, 6], &dev);
         let dense = x.dense();
         assert_eq!(dense.dims(), [b * r, cl + g]);
         let (a, d) = (values(x.matmul(w.clone())), values(dense.clone().matmul(w)));
@@ -383,7 +443,6 @@ fn split_global_columns_multiply_like_dense_rows() {
 fn fused_batch_norm_equals_composed_with_row_weights() {
     // The fused flex operation and the composed burn operations (the GPU path) on the same
     // de-duplicated rows: output, statistics and the gradients of input, γ and β.
-    use burn::tensor::Distribution;
     let ad = Device::flex().autodiff();
     let mut init = init::Init::new(9, &ad);
     let layer = encoder::ConvBnRelu::new(&mut init, 6, 700); // rows span more than one block
@@ -397,9 +456,17 @@ fn fused_batch_norm_equals_composed_with_row_weights() {
         host: &host,
         total,
     };
-    let x = (Tensor::<2>::random([u, c], Distribution::Normal(0.0, 1.0), &ad) * 2.0 - 0.5).require_grad();
-    let r = Tensor::<2>::random([u, c], Distribution::Normal(0.0, 1.0), &ad);
+    let x = (normal::<2>(108, [u, c], &ad) * 2.0 - 0.5).require_grad();
     let bn = &layer.bn;
+    let pre = bn_pre_activation(
+        &values(x.clone()),
+        &host,
+        c,
+        &values(bn.gamma.val()),
+        &values(bn.beta.val()),
+        bn.epsilon,
+    );
+    let r = vanish_near_kink(normal::<2>(109, [u, c], &ad), &pre, 1e-3);
     for then_relu in [false, true] {
         let fused = fused::bn_train_flex(
             &x,
@@ -453,16 +520,15 @@ fn fused_batch_norm_equals_composed_with_row_weights() {
 
 #[test]
 fn fused_inference_kernels_equal_burn_ops() {
-    use burn::tensor::Distribution;
     let dev = Device::flex();
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     let (n, k, c) = (120, 8, 33);
     let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n).iter().map(|p| [p[0], p[1], p[2]]).collect();
     let g = encoder::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, &dev);
     assert!(g.pairs() < n * k, "the ball query should pad some lists");
-    let p = Tensor::<2>::random([n, c], Distribution::Normal(0.0, 1.0), &dev);
-    let q = Tensor::<2>::random([n, c], Distribution::Normal(0.0, 1.0), &dev);
-    let b = Tensor::<1>::random([c], Distribution::Normal(0.0, 1.0), &dev);
+    let p = normal::<2>(110, [n, c], &dev);
+    let q = normal::<2>(111, [n, c], &dev);
+    let b = normal::<1>(112, [c], &dev);
     for then_relu in [false, true] {
         let act = |t: Tensor<2>| if then_relu { relu(t) } else { t };
         let fused = fused::gather_sub_flex(&p, &q, &g, then_relu).expect("plain flex");
@@ -478,8 +544,8 @@ fn fused_inference_kernels_equal_burn_ops() {
         };
         let fused_bias = fused::add_bias_flex(&p, &b, kind).expect("plain flex");
         assert_eq!(values(fused_bias), values(act(p.clone() + b.clone().reshape([1, c]))));
-        let w = Tensor::<2>::random([c, 17], Distribution::Normal(0.0, 1.0), &dev);
-        let b17 = Tensor::<1>::random([17], Distribution::Normal(0.0, 1.0), &dev);
+        let w = normal::<2>(113, [c, 17], &dev);
+        let b17 = normal::<1>(114, [17], &dev);
         let fused_linear = fused::linear_flex(&p, &w, Some(&b17), kind).expect("plain flex");
         let burn_linear = act(p.clone().matmul(w.clone()) + b17.reshape([1, 17]));
         assert!(rel_diff(&values(fused_linear), &values(burn_linear)) < 1e-5);
