@@ -97,7 +97,10 @@ pub struct FrameMetrics {
     pub ras: f64,
     /// Segmentation metrics; `None` without a predicted mask (`sen` also without static truth).
     pub seg_acc: Option<f64>,
+    /// The official mIoU (an absent class scores 0; the paper's Table 3).
     pub miou: Option<f64>,
+    /// mIoU with an absent class scoring 1 (a perfect prediction scores 1).
+    pub miou_present: Option<f64>,
     pub sen: Option<f64>,
     /// Ego-motion errors; `None` without a predicted transform or when `ego_trusted` is false.
     pub rte_m: Option<f64>,
@@ -237,6 +240,7 @@ pub fn evaluate_frame(id: &str, input: &FrameInput) -> Result<FrameMetrics, Eval
         ras: flow.ras,
         seg_acc: seg.map(|s| s.acc),
         miou: seg.map(|s| s.miou),
+        miou_present: seg.map(|s| s.miou_present),
         sen: seg.and_then(|s| s.sen),
         rte_m: ego.map(|e| e.rte_m),
         rae_deg: ego.map(|e| e.rae_deg),

@@ -72,13 +72,14 @@ pub fn flow_table(rows: &[(&str, &Summary)]) -> String {
     )
 }
 
-/// Segmentation (acc, mIoU, sen), ego motion (RTE, RAE), the official zero-filled MRNE and
+/// Segmentation (acc, official mIoU, mIoU over present classes, sen), ego motion (RTE, RAE), the official zero-filled MRNE and
 /// 50-50 RNE, the three-way EPE and the frame count.
 pub fn detail_table(rows: &[(&str, &Summary)]) -> String {
     let header = [
         "Method",
         "acc ↑",
         "mIoU ↑",
+        "mIoU (present classes) ↑",
         "sen ↑",
         "RTE [m] ↓",
         "RAE [°] ↓",
@@ -98,6 +99,7 @@ pub fn detail_table(rows: &[(&str, &Summary)]) -> String {
                 [
                     s.seg_acc,
                     s.miou,
+                    s.miou_present,
                     s.sen,
                     s.rte_m,
                     s.rae_deg,
@@ -179,7 +181,7 @@ fn opt<T: ToString>(v: Option<T>) -> String {
 }
 
 /// Column names of [`per_frame_csv`].
-pub const PER_FRAME_COLUMNS: [&str; 26] = [
+pub const PER_FRAME_COLUMNS: [&str; 27] = [
     "id",
     "n_points",
     "n_moving",
@@ -195,6 +197,7 @@ pub const PER_FRAME_COLUMNS: [&str; 26] = [
     "ras",
     "seg_acc",
     "miou",
+    "miou_present",
     "sen",
     "rte_m",
     "rae_deg",
@@ -225,6 +228,7 @@ fn frame_row(f: &FrameMetrics) -> Vec<String> {
         f.ras.to_string(),
         opt(f.seg_acc),
         opt(f.miou),
+        opt(f.miou_present),
         opt(f.sen),
         opt(f.rte_m),
         opt(f.rae_deg),

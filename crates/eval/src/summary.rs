@@ -56,7 +56,10 @@ pub struct Summary {
     pub sas: f64,
     pub ras: f64,
     pub seg_acc: Option<f64>,
+    /// The official mIoU (SPEC §5: an absent class scores 0).
     pub miou: Option<f64>,
+    /// mIoU over present classes (an absent class scores 1).
+    pub miou_present: Option<f64>,
     pub sen: Option<f64>,
     pub rte_m: Option<f64>,
     pub rae_deg: Option<f64>,
@@ -92,6 +95,7 @@ impl Summary {
         let (rne_50_50_official, _) = mean_of(frames.iter().map(official_50_50));
         let (seg_acc, seg_frames) = mean_of(frames.iter().map(|f| f.seg_acc));
         let (miou, _) = mean_of(frames.iter().map(|f| f.miou));
+        let (miou_present, _) = mean_of(frames.iter().map(|f| f.miou_present));
         let (sen, sen_frames) = mean_of(frames.iter().map(|f| f.sen));
         let (rte_m, ego_frames) = mean_of(frames.iter().map(|f| f.rte_m));
         let (rae_deg, _) = mean_of(frames.iter().map(|f| f.rae_deg));
@@ -135,6 +139,7 @@ impl Summary {
             ras: mean_all(frames, |f| f.ras),
             seg_acc,
             miou,
+            miou_present,
             sen,
             rte_m,
             rae_deg,

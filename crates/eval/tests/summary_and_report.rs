@@ -94,10 +94,14 @@ fn markdown_table_round_trips() {
         second,
         parse_markdown_table(&detail_table(&[("ICP", &a), ("Oracle | rigid", &b)]))
     );
-    assert_eq!(second[0].len(), 13);
-    let official: f64 = second[1][6].parse().unwrap();
+    assert_eq!(second[0].len(), 14);
+    assert_eq!(
+        (second[0][2].as_str(), second[0][3].as_str()),
+        ("mIoU ↑", "mIoU (present classes) ↑")
+    );
+    let official: f64 = second[1][7].parse().unwrap();
     assert!((official - a.mrne_official).abs() <= 5e-5);
-    assert_eq!(second[1][12], "2");
+    assert_eq!(second[1][13], "2");
     assert_eq!(second[1][1], "–", "no segmentation predicted");
 }
 
