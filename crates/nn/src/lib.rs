@@ -10,9 +10,16 @@ pub mod loss;
 pub mod metrics;
 pub mod model;
 pub mod neighbors;
+pub mod sequence;
 pub mod train;
 
+pub use burn::prelude::Device;
 pub use model::{ForwardOptions, ModelConfig, ModelKind, Network, Output, PairInput, SizePreset};
+
+/// The CPU device (burn's flex backend) inference and CPU training run on.
+pub fn cpu_device() -> Device {
+    Device::flex()
+}
 
 /// Makes glibc's allocator keep freed memory for reuse instead of returning every large block to
 /// the kernel. The network's activations are hundreds of MB each, so by default every one is a

@@ -55,6 +55,23 @@ fn tiny_store_trains_and_checkpoint_reloads() {
     };
     let err = train(&bad, &store, &dir.path().join("bad"), &|_| {}).unwrap_err();
     assert!(err.to_string().contains("fg_mask"), "{err}");
+
+    // The fully supervised reference on half the clips: only the supervised terms count.
+    let gt = TrainConfig {
+        supervision: "gt".parse().unwrap(),
+        epochs: 1,
+        train_fraction: Some(0.5),
+        ..cfg.clone()
+    };
+    let report = train(&gt, &store, &dir.path().join("gt"), &|_| {}).unwrap();
+    let t = &report.epochs[0].train;
+    let (ego, seg, mot) = (t.ego.unwrap(), t.seg.unwrap(), t.mot.unwrap());
+    assert!(t.chamfer > 0.0 && t.opt.is_none(), "{t:?}");
+    assert!(
+        (t.total - (ego + seg + mot)).abs() <= 1e-4 * t.total.abs().max(1.0),
+        "{t:?}"
+    );
+    assert!(report.epochs[0].steps <= again.epochs[0].steps);
 }
 
 /// Every float tensor of a module, in visiting order.

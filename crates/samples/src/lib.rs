@@ -26,6 +26,6 @@ pub use pair::build_sample;
 pub use prepare::{PrepareError, PrepareOptions, PrepareReport, Progress, prepare};
 pub use quality::{Confusion, PseudoLabelQuality, pseudo_label_quality};
 pub use resample::{resample_indices, resample_sample, sample_rng};
-pub use sample::{Sample, SampleError, SampleInfo};
+pub use sample::{PairPlace, Sample, SampleError, SampleInfo};
 pub use stats::{Distribution, SplitSummary};
 pub use store::{Manifest, ManifestEntry, SampleStore, SkippedPair};

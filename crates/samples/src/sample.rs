@@ -17,6 +17,43 @@ pub enum SampleError {
     Vod(#[from] cmflow_vod::VodError),
 }
 
+/// Where one frame pair sits in its recording.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PairPlace {
+    pub clip: String,
+    pub frame1: FrameId,
+    pub frame2: FrameId,
+}
+
+impl PairPlace {
+    pub fn new(clip: impl Into<String>, frame1: FrameId, frame2: FrameId) -> Self {
+        Self {
+            clip: clip.into(),
+            frame1,
+            frame2,
+        }
+    }
+
+    /// True when `self` directly follows `previous`: the same clip, and its first frame is the
+    /// previous pair's second (no frame skipped). The one definition of "continues the clip"
+    /// that CMFlow(T)'s state, chained odometry and the pictures all use.
+    pub fn continues(&self, previous: &PairPlace) -> bool {
+        self.clip == previous.clip && self.frame1 == previous.frame2
+    }
+}
+
+impl SampleInfo {
+    /// The sample's place in its recording.
+    pub fn place(&self) -> PairPlace {
+        PairPlace::new(&self.clip, self.frame1, self.frame2)
+    }
+
+    /// [`PairPlace::continues`] for two samples.
+    pub fn continues(&self, previous: &SampleInfo) -> bool {
+        self.place().continues(&previous.place())
+    }
+}
+
 /// Identity and provenance of a sample; stored in the file's safetensors metadata under
 /// the key `cmflow` (as JSON) and in the split manifest.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -20,7 +20,7 @@ pub struct SimSummary {
     /// Radar points per frame after the filter: min, p10, median, p90, max.
     pub points_per_frame: [usize; 5],
     pub mean_points_per_frame: f64,
-    /// Counts per range bin (edges [`RANGE_BIN_EDGES_M`], then > 100 m).
+    /// Counts per range bin (edges at 10, 20, …, 100 m, then > 100 m).
     pub range_histogram: Vec<usize>,
     pub median_range_m: f64,
     pub fraction_beyond_30m: f64,

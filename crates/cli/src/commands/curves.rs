@@ -2,21 +2,8 @@
 
 use std::path::Path;
 
-use anyhow::Context;
-
 use cmflow_nn::train::EpochLog;
 use cmflow_viz::{PlotSpec, Series, line_plot};
-
-/// Reads a run's per-epoch log.
-pub fn read_log(run: &Path) -> anyhow::Result<Vec<EpochLog>> {
-    let path = run.join("metrics.jsonl");
-    let text = std::fs::read_to_string(&path).with_context(|| format!("cannot read {}", path.display()))?;
-    text.lines()
-        .filter(|l| !l.trim().is_empty())
-        .enumerate()
-        .map(|(i, l)| serde_json::from_str(l).with_context(|| format!("{}: line {}", path.display(), i + 1)))
-        .collect()
-}
 
 fn with_markers(mut s: Series) -> Series {
     s.markers = true;

@@ -143,7 +143,7 @@ fn train_once(name: &str, cfg: &TrainConfig, store: &Path, run: &Path) -> anyhow
         .is_some_and(|c| &c == cfg)
         && run.join("best.safetensors").is_file();
     if done
-        && let Ok(log) = super::curves::read_log(run)
+        && let Ok(log) = cmflow_nn::train::read_metrics_log(run)
         && log.len() == cfg.epochs
     {
         println!("reusing the trained {name} in {}", run.display());

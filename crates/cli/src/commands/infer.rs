@@ -3,13 +3,11 @@
 //! (keeping CMFlow(T)'s hidden state), and writes per pair the flow, static probability,
 //! mask and ego transform, plus the chained trajectory.
 
-use std::collections::BTreeMap;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use safetensors::{Dtype, tensor::TensorView};
 
 use cmflow_samples::filter_radar_points;
 use cmflow_vod::{
@@ -18,6 +16,7 @@ use cmflow_vod::{
 
 use super::scoring;
 use crate::logging;
+use cmflow_nn::sequence::PairPlace;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -30,7 +29,7 @@ pub struct Args {
     /// Clip name: from ROOT/splits.toml when the log has one, else the built-in CMFlow clip list.
     #[arg(long)]
     clip: String,
-    /// Output folder: pairs/<frame1>_<frame2>.safetensors, predictions.jsonl, trajectory.csv.
+    /// Output folder: pairs/FRAME1_FRAME2.safetensors, predictions.jsonl, trajectory.csv.
     #[arg(long)]
     out: PathBuf,
     /// Camera image size for the field-of-view filter (SPEC §1.2); VoD's by default, so that
@@ -84,40 +83,10 @@ fn radar_frame(layout: &VodLayout, frame: FrameId, args: &Args) -> anyhow::Resul
     Ok(points)
 }
 
-fn f32_tensor(values: Vec<f32>, shape: Vec<usize>) -> (Vec<u8>, Vec<usize>) {
-    (values.into_iter().flat_map(f32::to_le_bytes).collect(), shape)
-}
-
-/// One pair's outputs as safetensors: flow [N,3], static_prob [N] (when the model has one),
-/// static_mask [N] (u8, 1 = static), radar2_from_radar1 [4,4].
-fn write_pair(path: &Path, p: &cmflow_nn::infer::Prediction) -> anyhow::Result<()> {
-    let n = p.flow.len();
-    let mut tensors: BTreeMap<&str, (Vec<u8>, Vec<usize>, Dtype)> = BTreeMap::new();
-    let (flow, shape) = f32_tensor(p.flow.iter().flatten().copied().collect(), vec![n, 3]);
-    tensors.insert("flow", (flow, shape, Dtype::F32));
-    if let Some(prob) = &p.static_prob {
-        let (bytes, shape) = f32_tensor(prob.clone(), vec![n]);
-        tensors.insert("static_prob", (bytes, shape, Dtype::F32));
-    }
-    tensors.insert(
-        "static_mask",
-        (p.static_mask.iter().map(|&s| u8::from(s)).collect(), vec![n], Dtype::U8),
-    );
-    let (t, shape) = f32_tensor(p.radar2_from_radar1.to_vec(), vec![4, 4]);
-    tensors.insert("radar2_from_radar1", (t, shape, Dtype::F32));
-    let views: Vec<(&str, TensorView)> = tensors
-        .iter()
-        .map(|(k, (bytes, shape, dtype))| Ok((*k, TensorView::new(*dtype, shape.clone(), bytes)?)))
-        .collect::<Result<_, safetensors::SafeTensorError>>()?;
-    let bytes = safetensors::serialize(views, None)?;
-    write_atomic(path, &bytes)?;
-    Ok(())
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     let run = scoring::run_of_checkpoint(&args.checkpoint)?;
-    let (net, cfg) = scoring::load_model(&run, Some(&args.checkpoint))?;
-    let device = scoring::burn_cpu();
+    let trained = scoring::load_model(&run, Some(&args.checkpoint))?;
+    let mut runner = trained.sequence_runner(&cmflow_nn::cpu_device());
     let layout = VodLayout::new(&args.root);
     let frames = clip_frames(&args.root, &args.clip)?;
     anyhow::ensure!(frames.len() >= 2, "clip {} has fewer than two frames", args.clip);
@@ -127,19 +96,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let bar = logging::progress_bar((frames.len() - 1) as u64, "infer");
     let mut lines = Vec::new();
     let mut transforms = Vec::new();
-    let mut hidden = None;
     let mut previous = radar_frame(&layout, frames[0], &args)?;
     let mut model_seconds = 0.0;
     for w in frames.windows(2) {
         let current = radar_frame(&layout, w[1], &args)?;
         let start = Instant::now();
-        let p = cmflow_nn::infer::infer(&net, &cfg, &previous, &current, args.dt as f32, hidden.take(), &device)
+        let place = PairPlace::new(&args.clip, w[0], w[1]);
+        let p = runner
+            .next_pair(&place, &previous, &current, args.dt as f32)
             .with_context(|| format!("inference on frames {}–{}", frame_name(w[0]), frame_name(w[1])))?;
         let ms = start.elapsed().as_secs_f64() * 1e3;
         model_seconds += ms / 1e3;
-        hidden = p.hidden.clone();
         let name = format!("{}_{}", frame_name(w[0]), frame_name(w[1]));
-        write_pair(&pairs_dir.join(format!("{name}.safetensors")), &p)?;
+        cmflow_nn::infer::write_prediction(&pairs_dir.join(format!("{name}.safetensors")), &p)?;
         let moving = p.static_mask.iter().filter(|s| !**s).count();
         lines.push(serde_json::json!({
             "frame1": w[0], "frame2": w[1], "points": p.flow.len(), "moving": moving,

@@ -7,7 +7,7 @@ use std::time::Instant;
 use anyhow::Context;
 
 use cmflow_eval::{FrameMetrics, IcpConfig, Prediction, Summary, TrajectoryMetrics};
-use cmflow_nn::{ModelConfig, ModelKind, Network};
+use cmflow_nn::infer::TrainedRun;
 use cmflow_samples::{Sample, SampleStore};
 use cmflow_vod::Split;
 
@@ -101,43 +101,31 @@ pub fn score(method: &Method, samples: &[Sample], label: &str) -> anyhow::Result
 }
 
 /// Loads a run's network for inference on the CPU.
-pub fn load_model(run: &Path, checkpoint: Option<&Path>) -> anyhow::Result<(Network, ModelConfig)> {
-    cmflow_nn::infer::load_run(run, checkpoint, &burn_cpu())
+pub fn load_model(run: &Path, checkpoint: Option<&Path>) -> anyhow::Result<TrainedRun> {
+    cmflow_nn::infer::load_trained(run, checkpoint, &cmflow_nn::cpu_device())
         .with_context(|| format!("load the trained model of {}", run.display()))
 }
 
-/// The CPU device inference runs on.
-pub fn burn_cpu() -> burn::prelude::Device {
-    burn::prelude::Device::flex()
-}
-
-/// Full clouds, batch 1, frame after frame. CMFlow(T) carries its GRU state along a clip and
-/// starts afresh at each clip's first pair or after a gap in the frames.
+/// Full clouds, batch 1, frame after frame; CMFlow(T)'s GRU state is restarted as in
+/// training (`cmflow_nn::sequence::HiddenSchedule`).
 fn predict_with_model(
     run: &Path,
     checkpoint: Option<&Path>,
     samples: &[Sample],
     tick: &dyn Fn(),
 ) -> anyhow::Result<Vec<Prediction>> {
-    let (net, cfg) = load_model(run, checkpoint)?;
-    let device = burn_cpu();
-    let mut hidden = None;
-    let mut previous: Option<&Sample> = None;
+    let trained = load_model(run, checkpoint)?;
+    let mut runner = trained.sequence_runner(&cmflow_nn::cpu_device());
     let mut out = Vec::with_capacity(samples.len());
     for s in samples {
-        let continues = previous.is_some_and(|p| p.info.clip == s.info.clip && p.info.frame2 == s.info.frame1);
-        if !continues || cfg.kind != ModelKind::CmflowT {
-            hidden = None;
-        }
-        let p = cmflow_nn::infer::infer(&net, &cfg, &s.pc1, &s.pc2, s.info.dt as f32, hidden.take(), &device)
+        let p = runner
+            .next_pair(&s.info.place(), &s.pc1, &s.pc2, s.info.dt as f32)
             .with_context(|| format!("inference on {}", s.info.id))?;
-        hidden = p.hidden.clone();
         out.push(Prediction {
             flow: p.flow,
             pred_static: Some(p.static_mask),
             transform: Some(p.radar2_from_radar1),
         });
-        previous = Some(s);
         tick();
     }
     Ok(out)

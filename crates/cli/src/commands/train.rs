@@ -25,9 +25,14 @@ pub struct Args {
     /// paper (SPEC's channel widths) or small.
     #[arg(long)]
     size: Option<SizePreset>,
-    /// Loss terms: none (RaFlow's self-supervised losses), o, o,l, o,c or o,l,c.
+    /// Loss terms: none (RaFlow's self-supervised losses), o, o,l, o,c or o,l,c; or gt, a fully
+    /// supervised reference trained on the store's ground truth (an upper bound).
     #[arg(long)]
     supervision: Option<Supervision>,
+    /// Train on this fraction (0, 1] of the train split's clips (whole clips, shuffled with the
+    /// seed; for one seed 0.25 ⊂ 0.5 ⊂ 1).
+    #[arg(long)]
+    train_fraction: Option<f64>,
     #[arg(long)]
     epochs: Option<usize>,
     #[arg(long)]
@@ -156,6 +161,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(s) = args.supervision {
         cfg.supervision = s;
+    }
+    if let Some(f) = args.train_fraction {
+        cfg.train_fraction = Some(f);
     }
     if let Some(e) = args.epochs {
         cfg.epochs = e;

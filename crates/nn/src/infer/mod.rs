@@ -1,5 +1,7 @@
 //! Inference on one full-resolution frame pair (any N, M ≥ 1, batch 1), eval-mode batch norm.
 
+mod pair_file;
+
 use std::path::Path;
 
 use burn::prelude::*;
@@ -7,7 +9,9 @@ use burn::prelude::*;
 use crate::batch::pair_input;
 use crate::error::NnError;
 use crate::model::{ForwardOptions, ModelConfig, Network};
+use crate::sequence::SequenceRunner;
 use crate::train::{TrainConfig, checkpoint};
+pub use pair_file::{decode_prediction, encode_prediction, read_prediction, write_prediction};
 
 /// One frame pair's prediction.
 #[derive(Clone, Debug)]
@@ -73,13 +77,26 @@ pub fn infer(
     })
 }
 
+/// A trained run loaded for inference.
+pub struct TrainedRun {
+    /// In validation mode.
+    pub net: Network,
+    pub model: ModelConfig,
+    /// The run's resolved training config (`config.json`).
+    pub train: TrainConfig,
+}
+
+impl TrainedRun {
+    /// A runner over frame pairs in recording order, with CMFlow(T)'s state restarted as in
+    /// training (the run's `clip_len` and `compat`).
+    pub fn sequence_runner(&self, device: &Device) -> SequenceRunner<'_> {
+        SequenceRunner::new(&self.net, &self.model, self.train.clip_len, self.train.compat, device)
+    }
+}
+
 /// Loads a training run's resolved config and checkpoint (`best.safetensors` by default) onto
 /// `device`, in validation mode.
-pub fn load_run(
-    run: &Path,
-    checkpoint_file: Option<&Path>,
-    device: &Device,
-) -> Result<(Network, ModelConfig), NnError> {
+pub fn load_trained(run: &Path, checkpoint_file: Option<&Path>, device: &Device) -> Result<TrainedRun, NnError> {
     let cfg_path = run.join("config.json");
     let text = std::fs::read_to_string(&cfg_path).map_err(|source| NnError::Io {
         path: cfg_path.clone(),
@@ -90,5 +107,19 @@ pub fn load_run(
     let mut net = mcfg.init(cfg.seed, device);
     let ck = checkpoint_file.map_or_else(|| run.join("best.safetensors"), Path::to_owned);
     checkpoint::load(&mut net, &ck)?;
-    Ok((net.valid(), mcfg))
+    Ok(TrainedRun {
+        net: net.valid(),
+        model: mcfg,
+        train: cfg,
+    })
+}
+
+/// [`load_trained`] without the training config.
+pub fn load_run(
+    run: &Path,
+    checkpoint_file: Option<&Path>,
+    device: &Device,
+) -> Result<(Network, ModelConfig), NnError> {
+    let r = load_trained(run, checkpoint_file, device)?;
+    Ok((r.net, r.model))
 }

@@ -16,12 +16,17 @@ pub use targets::{CameraModel, LossTargets, OptInfo, build_targets};
 const NORM_EPS: f32 = 1e-12;
 
 /// Which cross-modal cues supervise training: `none` (RaFlow's self-supervised losses only),
-/// `o`, `o,l`, `o,c`, `o,l,c` (odometer, LiDAR, camera).
+/// `o`, `o,l`, `o,c`, `o,l,c` (odometer, LiDAR, camera), or `gt`: a fully supervised reference
+/// trained on the store's ground truth (flow of every point, motion mask, ego motion) with the
+/// supervised terms only, the upper bound the paper's PV-RAFT plays in its Fig. 6.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Supervision {
     pub odometer: bool,
     pub lidar: bool,
     pub camera: bool,
+    /// `gt`: the ground truth instead of any cue (the three above are then false).
+    #[serde(default)]
+    pub ground_truth: bool,
 }
 
 impl Supervision {
@@ -29,12 +34,37 @@ impl Supervision {
         odometer: false,
         lidar: false,
         camera: false,
+        ground_truth: false,
     };
     pub const ALL: Self = Self {
         odometer: true,
         lidar: true,
         camera: true,
+        ground_truth: false,
     };
+    pub const GROUND_TRUTH: Self = Self {
+        odometer: false,
+        lidar: false,
+        camera: false,
+        ground_truth: true,
+    };
+
+    /// The loss weights training uses: `weights` as given for the cue rows; for `gt` the
+    /// self-supervised terms (Chamfer, smoothness, radial) are switched off, so the model learns
+    /// from the truth alone (L_ego, L_seg, and L_mot over every point).
+    pub fn effective_weights(&self, weights: &LossWeights) -> LossWeights {
+        if self.ground_truth {
+            LossWeights {
+                chamfer: 0.0,
+                smooth: 0.0,
+                radial: 0.0,
+                opt: 0.0,
+                ..*weights
+            }
+        } else {
+            *weights
+        }
+    }
 }
 
 impl std::str::FromStr for Supervision {
@@ -44,13 +74,16 @@ impl std::str::FromStr for Supervision {
         if s == "none" || s.is_empty() {
             return Ok(Self::NONE);
         }
+        if s == "gt" {
+            return Ok(Self::GROUND_TRUTH);
+        }
         let mut out = Self::NONE;
         for part in s.split(',') {
             match part.trim() {
                 "o" => out.odometer = true,
                 "l" => out.lidar = true,
                 "c" => out.camera = true,
-                other => return Err(format!("unknown supervision cue {other:?} (o, l, c)")),
+                other => return Err(format!("unknown supervision cue {other:?} (o, l, c; or gt alone)")),
             }
         }
         if !out.odometer {
@@ -62,6 +95,9 @@ impl std::str::FromStr for Supervision {
 
 impl std::fmt::Display for Supervision {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.ground_truth {
+            return write!(f, "gt");
+        }
         if !self.odometer {
             return write!(f, "none");
         }

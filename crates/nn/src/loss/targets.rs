@@ -146,6 +146,28 @@ pub fn smooth_neighbors(p: &[[f32; 3]]) -> (Vec<u32>, Vec<f32>) {
     (idx, w)
 }
 
+/// The end pixel of a point's optical flow: its pixel plus the stored flow, channel 0 to u and
+/// channel 1 to v. The store already holds the flow in the layout `compat` asks for (SPEC §9
+/// item 1, `cmflow_supervision::camera_cue`): `(du, dv)` with `fixed`; the official code's
+/// swapped `(dv, du)` with `official`, which its loss adds as if it were `(du, dv)`, so the
+/// official end pixel is `(u + dv, v + du)`. No second swap here: it would cancel the first.
+pub fn flow_end_pixel(uv: [f32; 2], stored_flow: [f32; 2]) -> [f64; 2] {
+    [(uv[0] + stored_flow[0]) as f64, (uv[1] + stored_flow[1]) as f64]
+}
+
+/// `gt` supervision's targets of one sample: the true flow of every point and the true static
+/// mask (1 = static), from the store's `gt_flow` / `gt_static`.
+fn ground_truth_targets(s: &Sample, supervision: Supervision) -> Result<(Vec<[f32; 3]>, Vec<f32>), NnError> {
+    let missing = |field| NnError::MissingLabel {
+        field,
+        supervision: supervision.to_string(),
+        sample: s.info.id.clone(),
+    };
+    let flow = s.gt_flow.as_ref().ok_or_else(|| missing("gt_flow"))?;
+    let is_static = s.gt_static.as_ref().ok_or_else(|| missing("gt_static"))?;
+    Ok((flow.clone(), is_static.iter().map(|&v| f32::from(v != 0)).collect()))
+}
+
 fn vec3(p: &[f32; 5]) -> Vec3 {
     Vec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
 }
@@ -192,7 +214,7 @@ pub fn build_targets(
         };
         units.push(p1.iter().map(|&p| unit(p)).collect::<Vec<_>>());
         radial.push(s.pc1.iter().map(|p| p[4] * dt).collect::<Vec<_>>());
-        if !supervision.odometer {
+        if !supervision.odometer && !supervision.ground_truth {
             continue;
         }
         let t_vals: Vec<f64> = s.radar2_from_radar1.iter().map(|&v| v as f64).collect();
@@ -207,6 +229,13 @@ pub fn build_targets(
                 })
                 .collect::<Vec<_>>(),
         );
+        if supervision.ground_truth {
+            let (flow, is_static) = ground_truth_targets(s, supervision)?;
+            lmov.push(vec![1.0; n]);
+            ffl.push(flow);
+            stat.push(is_static);
+            continue;
+        }
         let v_r: Vec<f64> = s.pc1.iter().map(|p| p[4] as f64).collect();
         let (fg, bf): (Vec<bool>, Vec<Vec3>) = if supervision.lidar {
             let missing = |field| NnError::MissingLabel {
@@ -251,13 +280,7 @@ pub fn build_targets(
             if let Some(o) = cue {
                 any_opt = true;
                 for i in 0..n {
-                    let (du, dv) = match compat {
-                        // The official loss adds the stored (dv, du) as if it were (du, dv).
-                        Compat::Official => (o.flow[i][1], o.flow[i][0]),
-                        Compat::Fixed => (o.flow[i][0], o.flow[i][1]),
-                    };
-                    let eu = (o.uv[i][0] + du) as f64;
-                    let ev = (o.uv[i][1] + dv) as f64;
+                    let [eu, ev] = flow_end_pixel(o.uv[i], o.flow[i]);
                     let ray = [(eu - camera.cx) / camera.fx, (ev - camera.cy) / camera.fy, 1.0];
                     let len = (ray[0] * ray[0] + ray[1] * ray[1] + 1.0).sqrt();
                     r[i] = ray.map(|v| (v / len) as f32);
@@ -289,7 +312,8 @@ pub fn build_targets(
         }
         None
     };
-    let odo = supervision.odometer;
+    let odo = supervision.odometer || supervision.ground_truth;
+    let flow_targets = supervision.lidar || supervision.ground_truth;
     Ok(LossTargets {
         chamfer_mask1: tensor2(&m1s, device),
         chamfer_mask2: tensor2(&m2s, device),
@@ -299,8 +323,8 @@ pub fn build_targets(
         radial_target: tensor2(&radial, device),
         ego_target: odo.then(|| tensor3(&ego_t, device)),
         static_label: odo.then(|| tensor2(&stat, device)),
-        lidar_moving: supervision.lidar.then(|| tensor2(&lmov, device)),
-        fg_flow: supervision.lidar.then(|| tensor3(&ffl, device)),
+        lidar_moving: flow_targets.then(|| tensor2(&lmov, device)),
+        fg_flow: flow_targets.then(|| tensor3(&ffl, device)),
         optical,
         static_label_host: odo.then_some(stat),
     })

@@ -161,3 +161,38 @@ fn supervision_switch_parses_the_ablation_rows() {
     assert!("l".parse::<Supervision>().is_err());
     assert!("o,x".parse::<Supervision>().is_err());
 }
+
+#[test]
+fn official_optical_flow_end_pixel_is_u_plus_dv() {
+    // SPEC §9 item 1: the official pipeline stores (dv, du) and its loss adds it as (du, dv),
+    // so the end pixel is (u + dv, v + du); fixed gives (u + du, v + dv). The store's cue and
+    // the loss's end pixel together must produce exactly that (the two must not cancel).
+    use cmflow_geometry::{Calibration, Mat3, Transform3, Vec3};
+    use cmflow_supervision::{Compat, camera::camera_cue};
+    use nalgebra::Matrix3x4;
+    let calib = Calibration {
+        p2: Matrix3x4::new(100.0, 0.0, 32.0, 0.0, 0.0, 100.0, 24.0, 0.0, 0.0, 0.0, 1.0, 0.0),
+        r0_rect: Mat3::identity(),
+        camera_from_sensor: Transform3::from_parts(
+            Mat3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0),
+            Vec3::zeros(),
+        )
+        .unwrap(),
+    };
+    let (du, dv) = (3.0f32, 7.0f32);
+    let flow = cmflow_vod::FlowField {
+        width: 64,
+        height: 48,
+        data: std::iter::repeat_n([du, dv], 64 * 48).flatten().collect(),
+    };
+    let points = [Vec3::new(10.0, -0.5, 0.3)]; // pixel (37, 21)
+    let end = |compat| {
+        let cue = camera_cue(&points, &calib, &flow, compat);
+        assert!(cue.valid[0]);
+        (cue.pixel[0], targets::flow_end_pixel(cue.pixel[0], cue.flow[0]))
+    };
+    let (px, fixed) = end(Compat::Fixed);
+    assert_eq!(fixed, [(px[0] + du) as f64, (px[1] + dv) as f64]);
+    let (px, official) = end(Compat::Official);
+    assert_eq!(official, [(px[0] + dv) as f64, (px[1] + du) as f64]);
+}

@@ -128,6 +128,24 @@ pub fn write_jsonl<T: Serialize>(path: &Path, items: &[T]) -> Result<(), NnError
     write_bytes(path, text.as_bytes())
 }
 
+/// Reads a [`write_jsonl`] file: one item per non-empty line; a bad line is named by number.
+pub fn read_jsonl<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Vec<T>, NnError> {
+    let text = std::fs::read_to_string(path).map_err(|source| NnError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    text.lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            serde_json::from_str(l).map_err(|e| NnError::Checkpoint {
+                path: path.to_owned(),
+                message: format!("line {}: {e}", i + 1),
+            })
+        })
+        .collect()
+}
+
 pub fn append_jsonl<T: Serialize>(path: &Path, value: &T) -> Result<(), NnError> {
     let line = serde_json::to_string(value)?;
     let mut f = std::fs::OpenOptions::new()

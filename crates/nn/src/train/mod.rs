@@ -35,6 +35,7 @@ use crate::error::NnError;
 use crate::loss::{CameraModel, LossValues, LossWeights, OptInfo, Supervision, build_targets, total_loss};
 use crate::metrics::{FlowMetrics, MetricsMean, frame_metrics};
 use crate::model::{ForwardOptions, ModelConfig, ModelKind, Network, SizePreset};
+use crate::sequence::HiddenSchedule;
 
 /// Which device trains.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -81,6 +82,10 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Use at most this many training samples (the first ones of the manifest).
     pub max_train_samples: Option<usize>,
+    /// Train on this fraction (0, 1] of the train split's clips: whole clips, in an order
+    /// shuffled with `seed`, the first ⌈F · clips⌉ of it, so for one seed the subsets are
+    /// nested (25 % ⊂ 50 % ⊂ 100 %). All clips when None.
+    pub train_fraction: Option<f64>,
     /// Validate on a fixed seeded subset of this many val samples (all when None).
     pub max_val_samples: Option<usize>,
     /// CMFlow(T) mini-clip length (SPEC §2.5).
@@ -108,6 +113,7 @@ impl Default for TrainConfig {
             weight_decay: 1e-4,
             seed: 1234,
             max_train_samples: None,
+            train_fraction: None,
             max_val_samples: None,
             clip_len: 5,
             loss_weights: LossWeights::default(),
@@ -129,6 +135,11 @@ impl TrainConfig {
         if self.batch_size == 0 || self.val_batch_size == 0 || self.points == 0 || self.clip_len == 0 {
             return Err(NnError::Config("batch sizes, points and clip_len must be ≥ 1".into()));
         }
+        if let Some(f) = self.train_fraction
+            && !(f > 0.0 && f <= 1.0)
+        {
+            return Err(NnError::Config(format!("train_fraction must lie in (0, 1], got {f}")));
+        }
         if self.model == ModelKind::Raflow && self.supervision != Supervision::NONE {
             return Err(NnError::Config(format!(
                 "RaFlow trains self-supervised only (supervision none, got {})",
@@ -138,6 +149,14 @@ impl TrainConfig {
         Ok(())
     }
 }
+
+/// The per-epoch log of a run folder (`RUN/metrics.jsonl`), as [`train`] writes it.
+pub fn read_metrics_log(run: &Path) -> Result<Vec<EpochLog>, NnError> {
+    checkpoint::read_jsonl(&run.join(METRICS_LOG))
+}
+
+/// The per-epoch log's file name inside a run folder.
+pub const METRICS_LOG: &str = "metrics.jsonl";
 
 /// One epoch of the metrics log (`metrics.jsonl`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -181,6 +200,13 @@ pub struct TrainReport {
 /// batch norm after the first epoch).
 struct BatchNormTraining(bool);
 
+/// SPEC §9 item 3: the official CMFlow / RaFlow loop never calls `train()`, so from the second
+/// epoch on it trains with eval-mode batch norm; its CMFlow(T) clip loop does call it every
+/// epoch, so CMFlow(T) keeps training-mode batch norm even with `compat = "official"`.
+fn official_eval_mode_batch_norm(cfg: &TrainConfig) -> bool {
+    cfg.compat == Compat::Official && cfg.model != ModelKind::CmflowT
+}
+
 impl ModuleMapper for BatchNormTraining {
     fn map_flag(&mut self, flag: Param<Flag>) -> Param<Flag> {
         flag.with_value(self.0)
@@ -215,13 +241,46 @@ fn load_split(store: &SampleStore, split: Split, limit: Option<usize>) -> Result
         .collect()
 }
 
+/// The training samples: the train split, limited by `max_train_samples` and `train_fraction`.
+fn training_samples(cfg: &TrainConfig, store: &SampleStore) -> Result<Vec<Sample>, NnError> {
+    let mut set = load_split(store, Split::Train, cfg.max_train_samples)?;
+    if let Some(fraction) = cfg.train_fraction {
+        let clips = clips_for_fraction(&set, fraction, cfg.seed);
+        set.retain(|s| clips.contains(&s.info.clip));
+        tracing::info!(fraction, clips = ?clips, samples = set.len(), "training on a fraction of the clips");
+    }
+    Ok(set)
+}
+
+/// The clips `train_fraction` keeps: the clips of `set` in first-seen order, shuffled with
+/// `seed`, the first ⌈fraction · clips⌉ (at least one). One permutation per seed, so a smaller
+/// fraction's clips are always among a larger one's.
+pub fn clips_for_fraction(set: &[Sample], fraction: f64, seed: u64) -> Vec<String> {
+    let mut clips: Vec<String> = Vec::new();
+    for s in set {
+        if !clips.contains(&s.info.clip) {
+            clips.push(s.info.clip.clone());
+        }
+    }
+    clips.shuffle(&mut ChaCha8Rng::seed_from_u64(seed ^ 0xF4AC_7105));
+    let keep = ((fraction * clips.len() as f64).ceil() as usize).clamp(1, clips.len().max(1));
+    clips.truncate(keep);
+    clips
+}
+
 /// The fixed, seeded validation subset of a store, resampled to `cfg.points` (the same every
 /// epoch and every call; SPEC §11 item 4).
 pub fn validation_set(cfg: &TrainConfig, store: &Path) -> Result<Vec<Sample>, NnError> {
-    validation_samples(cfg, &SampleStore::new(store))
+    Ok(resample_validation(
+        cfg,
+        &validation_pool(cfg, &SampleStore::new(store))?,
+        0,
+    ))
 }
 
-fn validation_samples(cfg: &TrainConfig, store: &SampleStore) -> Result<Vec<Sample>, NnError> {
+/// The val samples with ground truth, limited to a seeded subset of `max_val_samples`, in
+/// store order; not resampled.
+fn validation_pool(cfg: &TrainConfig, store: &SampleStore) -> Result<Vec<Sample>, NnError> {
     let mut val_set = load_split(store, Split::Val, None)?;
     val_set.retain(|s| s.gt_flow.is_some());
     if let Some(n) = cfg.max_val_samples
@@ -234,13 +293,21 @@ fn validation_samples(cfg: &TrainConfig, store: &SampleStore) -> Result<Vec<Samp
         idx.sort_unstable();
         val_set = idx.into_iter().map(|i| val_set[i].clone()).collect();
     }
-    // The fixed, seeded validation resampling (the same every epoch).
-    let val_set: Vec<Sample> = val_set
-        .iter()
-        .enumerate()
-        .map(|(i, s)| resample_sample(s, cfg.points, &mut sample_rng(cfg.seed ^ 0x0A11_DA7E, 0, i as u64)))
-        .collect();
     Ok(val_set)
+}
+
+/// The validation samples of `epoch`, resampled to `cfg.points` (SPEC §11 item 4): the same
+/// seeded subset every epoch with `compat = "fixed"`; a fresh random subset of points each epoch
+/// (still seeded, so reruns agree) with `"official"`, as the official code validates.
+fn resample_validation(cfg: &TrainConfig, pool: &[Sample], epoch: usize) -> Vec<Sample> {
+    let draw = match cfg.compat {
+        Compat::Fixed => 0,
+        Compat::Official => epoch as u64,
+    };
+    pool.iter()
+        .enumerate()
+        .map(|(i, s)| resample_sample(s, cfg.points, &mut sample_rng(cfg.seed ^ 0x0A11_DA7E, draw, i as u64)))
+        .collect()
 }
 
 /// Options of a training call that are not part of the run's identity (not in `config.json`).
@@ -335,14 +402,14 @@ pub fn train_with_options(
     };
     checkpoint::write_json(&out.join("config.json"), cfg)?;
     let store = SampleStore::new(store);
-    let train_set = load_split(&store, Split::Train, cfg.max_train_samples)?;
+    let train_set = training_samples(cfg, &store)?;
     if train_set.is_empty() {
         return Err(NnError::EmptySplit("train".into()));
     }
-    let val_set = validation_samples(cfg, &store)?;
+    let val_pool = validation_pool(cfg, &store)?;
     tracing::info!(
         train = train_set.len(),
-        val = val_set.len(),
+        val = val_pool.len(),
         model = ?cfg.model,
         supervision = %cfg.supervision,
         resume_after = ?resumed.as_ref().map(|s| s.epochs_done),
@@ -358,7 +425,8 @@ pub fn train_with_options(
         .with_weight_decay(Some(WeightDecayConfig::new(cfg.weight_decay)))
         .init();
     let params = MotionLabelParams::default();
-    let log_path = out.join("metrics.jsonl");
+    let loss_weights = cfg.supervision.effective_weights(&cfg.loss_weights);
+    let log_path = out.join(METRICS_LOG);
     let csv_path = out.join("metrics.csv");
     let best_path = out.join("best.safetensors");
     let last_path = out.join(LAST_WEIGHTS);
@@ -391,7 +459,7 @@ pub fn train_with_options(
 
     for epoch in first_epoch..cfg.epochs {
         let t0 = Instant::now();
-        if cfg.compat == Compat::Official {
+        if official_eval_mode_batch_norm(cfg) {
             net = net.map(&mut BatchNormTraining(epoch == 0));
         }
         let batches = epoch_batches(cfg, &train_set, epoch as u64);
@@ -434,7 +502,7 @@ pub fn train_with_options(
                 };
                 let output = net.forward(&mcfg, &x, &fwd);
                 hidden = output.hidden.clone().map(Tensor::detach);
-                let terms = total_loss(&output, &x.pos1, &x.pos2, &targets, &cfg.loss_weights);
+                let terms = total_loss(&output, &x.pos1, &x.pos2, &targets, &loss_weights);
                 let values = terms.values();
                 if !values.total.is_finite() {
                     return Err(NnError::Config(format!(
@@ -454,9 +522,10 @@ pub fn train_with_options(
             }
         }
         let train_mean = scale(&sum, steps);
-        let val = if val_set.is_empty() {
+        let val = if val_pool.is_empty() {
             None
         } else {
+            let val_set = resample_validation(cfg, &val_pool, epoch);
             Some(validate(&net, &mcfg, cfg, &val_set, &base)?)
         };
         let is_best = match (val, best) {
@@ -597,7 +666,8 @@ fn epoch_batches(cfg: &TrainConfig, set: &[Sample], epoch: u64) -> Vec<Vec<Vec<u
 }
 
 /// Validation metrics of `net` (eval mode) on resampled val samples. CMFlow(T) runs the frames
-/// in order at batch 1 with the hidden state reset at clip starts and every `clip_len` frames.
+/// in order at batch 1 with the hidden state restarted by [`HiddenSchedule`] (the rule eval,
+/// infer and viz use too).
 pub fn validate(
     net: &Network,
     mcfg: &ModelConfig,
@@ -613,19 +683,14 @@ pub fn validate(
         cfg.val_batch_size
     };
     let mut hidden: Option<Tensor<2>> = None;
-    let mut in_clip = 0usize;
-    for (c, chunk) in val.chunks(bs).enumerate() {
+    let mut schedule = HiddenSchedule::new(cfg.clip_len, cfg.compat);
+    for chunk in val.chunks(bs) {
         let r1: Vec<&[[f32; 5]]> = chunk.iter().map(|s| s.pc1.as_slice()).collect();
         let r2: Vec<&[[f32; 5]]> = chunk.iter().map(|s| s.pc2.as_slice()).collect();
         let dts: Vec<f32> = chunk.iter().map(|s| interval(s, cfg.compat)).collect();
         let x = pair_input(&r1, &r2, &dts, &mcfg.neighbor_spec(), device)?;
-        if mcfg.kind == ModelKind::CmflowT {
-            let new_clip = c == 0 || val[c - 1].info.clip != chunk[0].info.clip;
-            if new_clip || in_clip == cfg.clip_len {
-                hidden = None;
-                in_clip = 0;
-            }
-            in_clip += 1;
+        if mcfg.kind == ModelKind::CmflowT && schedule.restart_before(&chunk[0].info.place()) {
+            hidden = None;
         }
         let out = model.forward(
             mcfg,
@@ -687,5 +752,87 @@ fn scale(sum: &LossValues, n: usize) -> LossValues {
         seg: sum.seg.map(|v| v * k),
         opt: sum.opt.map(|v| v * k),
         mot: sum.mot.map(|v| v * k),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cmflow_samples::SampleInfo;
+
+    fn sample(clip: &str, frame1: u32) -> Sample {
+        let cloud = |k: f32| (0..40).map(|i| [i as f32 + k, 0.0, 0.0, 1.0, 0.0]).collect();
+        let info = SampleInfo {
+            id: format!("{clip}/{frame1}"),
+            clip: clip.into(),
+            frame1,
+            frame2: frame1 + 1,
+            dt: 0.1,
+            pose_filled: false,
+        };
+        Sample::new(info, cloud(0.0), cloud(0.5), [0.0; 16])
+    }
+
+    #[test]
+    fn train_fractions_take_whole_clips_nested() {
+        let set: Vec<Sample> = (0..8)
+            .flat_map(|c| (0..3).map(move |f| sample(&format!("clip{c}"), f)))
+            .collect();
+        for seed in [1, 2, 3] {
+            let quarter = clips_for_fraction(&set, 0.25, seed);
+            let half = clips_for_fraction(&set, 0.5, seed);
+            let all = clips_for_fraction(&set, 1.0, seed);
+            assert_eq!((quarter.len(), half.len(), all.len()), (2, 4, 8));
+            assert!(
+                quarter.iter().all(|c| half.contains(c)),
+                "seed {seed}: {quarter:?} ⊄ {half:?}"
+            );
+            assert!(half.iter().all(|c| all.contains(c)));
+        }
+        // A tiny fraction still keeps one clip; different seeds pick different clips.
+        assert_eq!(clips_for_fraction(&set, 0.01, 1).len(), 1);
+        let picks: std::collections::BTreeSet<Vec<String>> =
+            (0..6).map(|seed| clips_for_fraction(&set, 0.25, seed)).collect();
+        assert!(picks.len() > 1, "the seed does not change the subset");
+        let bad = TrainConfig {
+            train_fraction: Some(0.0),
+            ..TrainConfig::default()
+        };
+        assert!(bad.validate().is_err());
+    }
+
+    #[test]
+    fn official_batch_norm_quirk_spares_cmflow_t() {
+        let cfg = |model, compat| TrainConfig {
+            model,
+            compat,
+            ..TrainConfig::default()
+        };
+        assert!(official_eval_mode_batch_norm(&cfg(ModelKind::Cmflow, Compat::Official)));
+        assert!(official_eval_mode_batch_norm(&cfg(ModelKind::Raflow, Compat::Official)));
+        assert!(!official_eval_mode_batch_norm(&cfg(
+            ModelKind::CmflowT,
+            Compat::Official
+        )));
+        assert!(!official_eval_mode_batch_norm(&cfg(ModelKind::Cmflow, Compat::Fixed)));
+    }
+
+    #[test]
+    fn validation_points_are_fixed_unless_official() {
+        let pool: Vec<Sample> = (0..3).map(|f| sample("v", f)).collect();
+        for compat in [Compat::Fixed, Compat::Official] {
+            let cfg = TrainConfig {
+                compat,
+                points: 16,
+                ..TrainConfig::default()
+            };
+            let (a, b) = (resample_validation(&cfg, &pool, 0), resample_validation(&cfg, &pool, 1));
+            assert_eq!(a, resample_validation(&cfg, &pool, 0), "seeded");
+            assert_eq!(a[0].pc1.len(), 16);
+            match compat {
+                Compat::Fixed => assert_eq!(a, b, "fixed: the same subset every epoch"),
+                Compat::Official => assert_ne!(a, b, "official: a fresh subset each epoch"),
+            }
+        }
     }
 }
