@@ -8,7 +8,7 @@ use cmflow_samples::Sample;
 
 use crate::EvalError;
 use crate::ego::rotation_angle;
-use crate::frame::{Prediction, sample_points};
+use crate::prediction::{Prediction, rigid_flow_f32, sample_points};
 
 /// Settings of [`icp`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -164,26 +164,10 @@ pub fn icp(source: &[[f32; 3]], target: &[[f32; 3]], config: &IcpConfig) -> Resu
     })
 }
 
-/// The flow of points that move rigidly with `t` (frame 1 → frame 2, row-major):
-/// `T·p − p`, computed in `f64`. Non-finite entries propagate (the evaluation rejects them).
-pub fn rigid_flow(points: &[[f32; 3]], t: &[f32; 16]) -> Vec<[f32; 3]> {
-    let m = t.map(f64::from);
-    points
-        .iter()
-        .map(|p| {
-            let p = p.map(f64::from);
-            std::array::from_fn(|r| {
-                let q = m[4 * r] * p[0] + m[4 * r + 1] * p[1] + m[4 * r + 2] * p[2] + m[4 * r + 3];
-                (q - p[r]) as f32
-            })
-        })
-        .collect()
-}
-
 /// A rigid prediction: the transform's flow and an all-static mask.
 fn rigid_prediction(points: &[[f32; 3]], transform: [f32; 16]) -> Prediction {
     Prediction {
-        flow: rigid_flow(points, &transform),
+        flow: rigid_flow_f32(points, &transform),
         pred_static: Some(vec![true; points.len()]),
         transform: Some(transform),
     }
@@ -202,9 +186,7 @@ pub fn ego_oracle(sample: &Sample) -> Prediction {
     rigid_prediction(&sample_points(sample), sample.radar2_from_radar1)
 }
 
-fn xyz(points: &[[f32; 5]]) -> Vec<[f32; 3]> {
-    points.iter().map(|p| [p[0], p[1], p[2]]).collect()
-}
+use cmflow_samples::cloud_xyz as xyz;
 
 #[cfg(test)]
 mod tests {
@@ -220,7 +202,7 @@ mod tests {
         }
         t[3] = 1.0;
         t[15] = 1.0;
-        let f = rigid_flow(&[[2.0, 0.0, 0.5]], &t);
+        let f = rigid_flow_f32(&[[2.0, 0.0, 0.5]], &t);
         // R·(2,0,0.5) = (0,2,0.5), + (1,0,0) = (1,2,0.5); minus p = (−1, 2, 0).
         assert!((f[0][0] + 1.0).abs() < 1e-6 && (f[0][1] - 2.0).abs() < 1e-6 && f[0][2].abs() < 1e-6);
     }

@@ -8,6 +8,7 @@ use cmflow_samples::Sample;
 use crate::EvalError;
 use crate::ego::{ego_errors, transform_from_f32};
 use crate::flow::{PointErrors, flow_metrics, three_way_epe};
+pub use crate::prediction::{Prediction, sample_points};
 use crate::segmentation::{Confusion, seg_metrics};
 
 /// Everything needed to score one frame pair. All per-point slices are indexed like `points`.
@@ -33,21 +34,6 @@ pub struct FrameInput<'a> {
     /// truth, so RTE/RAE are not computed (SPEC §11 item 21; pass `true` to reproduce the
     /// official code, which does not exclude them).
     pub ego_trusted: bool,
-}
-
-/// A method's output for one frame, owned (what a baseline or a network returns).
-#[derive(Clone, Debug, PartialEq)]
-pub struct Prediction {
-    pub flow: Vec<[f32; 3]>,
-    /// `true` = static.
-    pub pred_static: Option<Vec<bool>>,
-    /// Frame-1 → frame-2, row-major 4×4.
-    pub transform: Option<[f32; 16]>,
-}
-
-/// The x y z columns of a sample's pc1 (what [`FrameInput::points`] holds).
-pub fn sample_points(sample: &Sample) -> Vec<[f32; 3]> {
-    sample.pc1.iter().map(|p| [p[0], p[1], p[2]]).collect()
 }
 
 impl<'a> FrameInput<'a> {
@@ -215,7 +201,7 @@ pub fn evaluate_frame(id: &str, input: &FrameInput) -> Result<FrameMetrics, Eval
         tracing::debug!("frame {id}: pose was filled; ego motion excluded from RTE/RAE");
     }
     let three = input.gt_fg.map(|fg| {
-        let rigid = crate::baseline::rigid_flow(input.points, &input.gt_transform);
+        let rigid = crate::prediction::rigid_flow_f32(input.points, &input.gt_transform);
         let object_flow: Vec<[f32; 3]> = input
             .gt_flow
             .iter()

@@ -8,23 +8,29 @@
 //! code, so any method's output can be scored with it.
 
 pub mod baseline;
+pub mod demo_report;
 pub mod ego;
 mod error;
 pub mod flow;
 pub mod frame;
 pub mod odometry;
+pub mod prediction;
 pub mod report;
 pub mod resolution;
 pub mod segmentation;
 pub mod summary;
+pub mod trajectory;
 
-pub use baseline::{IcpConfig, IcpResult, ego_oracle, icp, icp_baseline, rigid_flow};
+pub use baseline::{IcpConfig, IcpResult, ego_oracle, icp, icp_baseline};
+pub use demo_report::{DemoReport, DemoResults, MethodResult, render_demo_report};
 pub use ego::{EgoErrors, ego_errors, ego_errors_f32};
 pub use error::EvalError;
 pub use flow::{FlowMetrics, PointErrors, ThreeWayEpe, flow_metrics, three_way_epe};
 pub use frame::{FrameInput, FrameMetrics, Prediction, evaluate_frame, evaluate_sample, sample_points};
 pub use odometry::{DriftMethod, TrajectoryMetrics, chain, compare_trajectories, write_trajectory_csv};
+pub use prediction::rigid_flow_f32;
 pub use report::{markdown_table, parse_markdown_table, write_json, write_per_frame_csv};
 pub use resolution::{LIDAR_RES, RADAR_RES, Resolution, cartesian_resolution, resolution_ratio};
 pub use segmentation::{Confusion, SegMetrics, seg_metrics};
 pub use summary::{Summary, SummaryCounts};
+pub use trajectory::{ClipTrajectory, clip_trajectories, trajectory_table};

@@ -1,7 +1,7 @@
 //! ICP recovers a known rigid motion on a structured synthetic scene.
 
 use cmflow_eval::ego::{ego_errors, transform_from_f32};
-use cmflow_eval::{IcpConfig, icp, rigid_flow};
+use cmflow_eval::{IcpConfig, icp, rigid_flow_f32};
 use cmflow_geometry::{Transform3, Vec3, rot_z};
 
 /// Deterministic pseudo-random numbers in [0, 1) (a 64-bit LCG), so the scene is irregular
@@ -55,7 +55,7 @@ fn recovers_forward_motion_with_yaw() {
     let pc1 = scene();
     let pc2: Vec<[f32; 3]> = pc1
         .iter()
-        .zip(rigid_flow(&pc1, &t))
+        .zip(rigid_flow_f32(&pc1, &t))
         .map(|(p, f)| [0, 1, 2].map(|k| p[k] + f[k]))
         .collect();
     let result = icp(&pc1, &pc2, &IcpConfig::default()).unwrap();

@@ -1,7 +1,7 @@
 //! The baselines on a `Sample`: the ego-motion oracle is exact on static points and wrong by
 //! exactly the object motion on moving ones; ICP on a static scene matches the oracle.
 
-use cmflow_eval::{IcpConfig, Summary, ego_oracle, evaluate_sample, icp_baseline, rigid_flow};
+use cmflow_eval::{IcpConfig, Summary, ego_oracle, evaluate_sample, icp_baseline, rigid_flow_f32};
 use cmflow_geometry::{Transform3, Vec3, rot_z};
 use cmflow_samples::{Sample, SampleInfo};
 
@@ -16,8 +16,8 @@ fn sample(pose_filled: bool) -> Sample {
             [r * a.cos().abs(), r * a.sin(), 0.1 * (i % 5) as f32, 1.0, 0.0]
         })
         .collect();
-    let xyz: Vec<[f32; 3]> = pc1.iter().map(|p| [p[0], p[1], p[2]]).collect();
-    let mut gt_flow = rigid_flow(&xyz, &t);
+    let xyz = cmflow_samples::cloud_xyz(&pc1);
+    let mut gt_flow = rigid_flow_f32(&xyz, &t);
     let mut gt_static = vec![1u8; pc1.len()];
     for i in [3, 17] {
         gt_flow[i][1] += 0.4;

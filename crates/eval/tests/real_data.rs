@@ -21,7 +21,10 @@ fn mean_rho_on_real_radar_points_is_about_2_48() {
         let size = image_size(&layout.image(frame)).expect("image");
         raw += scan.points.len();
         let kept = filter_radar_points(&scan.points, &calib, size, (-3.0, 3.0));
-        rho.extend(kept.iter().map(|p| resolution_ratio([p[0], p[1], p[2]].map(f64::from))));
+        rho.extend(
+            kept.iter()
+                .map(|p| resolution_ratio(cmflow_samples::point_xyz(p).map(f64::from))),
+        );
     }
     assert!(rho.len() > 100, "only {} of {raw} points kept", rho.len());
     let mean = rho.iter().sum::<f64>() / rho.len() as f64;

@@ -15,7 +15,7 @@ pub use boxes::{BoxCentre, CameraBox, OrientedBox};
 pub use calib::{Calibration, Pixel};
 pub use kabsch::{KabschError, weighted_kabsch};
 pub use neighbors::{Neighbor, NeighborError, PointIndex};
-pub use transform::{Transform3, TransformError};
+pub use transform::{Transform3, TransformError, rigid_flow};
 
 /// 3-vector of `f64`, the point type of all geometry code.
 pub type Vec3 = nalgebra::Vector3<f64>;

@@ -25,6 +25,13 @@ pub struct Transform3 {
     inverse: Mat4,
 }
 
+/// The flow of points that move rigidly with `t` (a static point under the ego motion):
+/// `T·p − p`. The one definition of the rigid flow in cmflow; `cmflow_eval::rigid_flow_f32` is
+/// its form for the `f32` clouds and row-major matrices of samples and predictions.
+pub fn rigid_flow(points: &[Vec3], t: &Transform3) -> Vec<Vec3> {
+    points.iter().map(|p| t.apply(p) - p).collect()
+}
+
 impl Transform3 {
     /// The identity transform.
     pub fn identity() -> Self {

@@ -20,9 +20,7 @@ pub fn unit(p: [f32; 3]) -> [f32; 3] {
     }
 }
 
-pub fn xyz(cloud: &[[f32; 5]]) -> Vec<[f32; 3]> {
-    cloud.iter().map(|p| [p[0], p[1], p[2]]).collect()
-}
+pub use cmflow_samples::cloud_xyz as xyz;
 
 /// `[B, R, 3]` tensor from B clouds of equal length R.
 pub fn tensor3(rows: &[Vec<[f32; 3]>], device: &Device) -> Tensor<3> {

@@ -22,6 +22,8 @@ pub enum NnError {
     Checkpoint { path: PathBuf, message: String },
     #[error("json: {0}")]
     Json(#[from] serde_json::Error),
+    #[error("training diverged: non-finite loss at epoch {epoch}, step {step} ({loss}); try a lower learning rate")]
+    Diverged { epoch: usize, step: usize, loss: String },
     #[error("cannot resume: {0}")]
     Resume(String),
     #[error("split {0} has no samples")]

@@ -58,7 +58,8 @@ fn block_sums(x: &[f32], c: usize, f: impl Fn(usize, &[f32]) -> Vec<f64> + Sync)
 /// Batch statistics of `x` (`[rows, C]`, each row counted with its weight, or once) and the
 /// affine map they give with `gamma`, `beta`.
 pub fn bn_frame(x: &[f32], c: usize, rows: Option<RowWeights>, gamma: &[f32], beta: &[f32], eps: f64) -> BnFrame {
-    let n_rows = x.len() / c.max(1);
+    assert_rows("bn_frame", x.len(), c);
+    let n_rows = x.len() / c;
     let total = rows.map_or(n_rows, |r| r.total) as f64;
     let sums = block_sums(x, c, |first, block| {
         // f32 sums within a block (≤ BLOCK_ROWS rows), f64 across blocks.
@@ -107,37 +108,60 @@ pub fn bn_apply(x: &[f32], c: usize, frame: &BnFrame, relu: bool) -> Vec<f32> {
 
 /// `act(x·scale + shift)` per channel (`scale` 1 when `None`), one parallel pass.
 fn affine_act(x: &[f32], c: usize, scale: Option<&[f32]>, shift: &[f32], act: Act) -> Vec<f32> {
-    fill_blocks(x.len(), c, |first, out| {
-        let xb = &x[first * c..first * c + out.len()];
-        for (o, xr) in out.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
-            let (o, xr, shift) = (&mut o[..c], &xr[..c], &shift[..c]);
-            match scale {
-                Some(scale) => {
-                    let scale = &scale[..c];
-                    for ch in 0..c {
-                        o[ch].write(act.apply(xr[ch] * scale[ch] + shift[ch]));
+    assert_rows("affine_act", x.len(), c);
+    assert!(
+        shift.len() >= c && scale.is_none_or(|s| s.len() >= c),
+        "affine_act: fewer than {c} channel parameters"
+    );
+    // SAFETY: every row of every block is written in full (`o` is one whole row).
+    unsafe {
+        fill_blocks(x.len(), c, |first, out| {
+            let xb = &x[first * c..first * c + out.len()];
+            for (o, xr) in out.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
+                let (o, xr, shift) = (&mut o[..c], &xr[..c], &shift[..c]);
+                match scale {
+                    Some(scale) => {
+                        let scale = &scale[..c];
+                        for ch in 0..c {
+                            o[ch].write(act.apply(xr[ch] * scale[ch] + shift[ch]));
+                        }
                     }
-                }
-                None => {
-                    for ch in 0..c {
-                        o[ch].write(act.apply(xr[ch] + shift[ch]));
+                    None => {
+                        for ch in 0..c {
+                            o[ch].write(act.apply(xr[ch] + shift[ch]));
+                        }
                     }
                 }
             }
-        }
-    })
+        })
+    }
 }
 
-/// A new `[len]` vector written block by block in parallel by `f(first_row, block)`, which must
-/// write every element of its block. Not zero-filled first: the vectors are hundreds of MB,
-/// and a fill would be one more single-threaded pass.
-fn fill_blocks(len: usize, c: usize, f: impl Fn(usize, &mut [MaybeUninit<f32>]) + Sync) -> Vec<f32> {
+/// Panics unless `len` is a whole number of rows of `c ≥ 1` channels: every kernel writes whole
+/// rows, so a ragged length would leave its tail unwritten.
+fn assert_rows(what: &str, len: usize, c: usize) {
+    assert!(
+        c > 0 && len.is_multiple_of(c),
+        "{what}: {len} values are not whole rows of {c} channels"
+    );
+}
+
+/// A new `[len]` vector written block by block in parallel by `f(first_row, block)`. Not
+/// zero-filled first: the vectors are hundreds of MB, and a fill would be one more
+/// single-threaded pass. Refuses (panics) a `len` that is not whole rows of `c`.
+///
+/// # Safety
+/// `f` must write every element of the block it is given. Each block is whole rows (`len` is
+/// checked to be a multiple of `c`, blocks are `BLOCK_ROWS` rows), so a closure that writes
+/// every row of `block.chunks_exact_mut(c)` in full meets this.
+unsafe fn fill_blocks(len: usize, c: usize, f: impl Fn(usize, &mut [MaybeUninit<f32>]) + Sync) -> Vec<f32> {
+    assert_rows("fill_blocks", len, c);
     let mut v: Vec<f32> = Vec::with_capacity(len);
     v.spare_capacity_mut()[..len]
         .par_chunks_mut(BLOCK_ROWS * c.max(1))
         .enumerate()
         .for_each(|(b, block)| f(b * BLOCK_ROWS, block));
-    // SAFETY: the first `len` elements were all written by `f` (each block covers its rows).
+    // SAFETY: the first `len` elements were all written by `f` (the caller's contract).
     unsafe { v.set_len(len) };
     v
 }
@@ -157,7 +181,17 @@ pub fn bn_backward(
     frame: &BnFrame,
     relu: bool,
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    let n_rows = x.len() / c.max(1);
+    assert_rows("bn_backward", x.len(), c);
+    assert_eq!(
+        gy.len(),
+        x.len(),
+        "bn_backward: the output gradient and the input differ in length"
+    );
+    assert!(
+        gamma.len() >= c && frame.rstd.len() >= c,
+        "bn_backward: fewer than {c} channel parameters"
+    );
+    let n_rows = x.len() / c;
     let total = rows.map_or(n_rows, |r| r.total).max(1) as f32;
     let coef: Vec<f32> = (0..c).map(|ch| gamma[ch] * frame.rstd[ch]).collect();
     let sums = block_sums(gy, c, |first, gb| {
@@ -170,19 +204,22 @@ pub fn bn_backward(
     });
     let dbeta: Vec<f32> = sums[..c].iter().map(|&v| v as f32).collect();
     let dgamma: Vec<f32> = sums[c..].iter().map(|&v| v as f32).collect();
-    let dx = fill_blocks(x.len(), c, |first, dblock| {
-        let xb = &x[first * c..first * c + dblock.len()];
-        let gb = &gy[first * c..first * c + dblock.len()];
-        for (i, ((dr, xr), gr)) in dblock
-            .chunks_exact_mut(c)
-            .zip(xb.chunks_exact(c))
-            .zip(gb.chunks_exact(c))
-            .enumerate()
-        {
-            let share = rows.map_or(1.0, |r| r.weights[first + i]) / total;
-            grad_input_row(gr, xr, frame, relu, share, (&coef, &dbeta, &dgamma), dr);
-        }
-    });
+    // SAFETY: `grad_input_row` writes every element of each whole row `dr`.
+    let dx = unsafe {
+        fill_blocks(x.len(), c, |first, dblock| {
+            let xb = &x[first * c..first * c + dblock.len()];
+            let gb = &gy[first * c..first * c + dblock.len()];
+            for (i, ((dr, xr), gr)) in dblock
+                .chunks_exact_mut(c)
+                .zip(xb.chunks_exact(c))
+                .zip(gb.chunks_exact(c))
+                .enumerate()
+            {
+                let share = rows.map_or(1.0, |r| r.weights[first + i]) / total;
+                grad_input_row(gr, xr, frame, relu, share, (&coef, &dbeta, &dgamma), dr);
+            }
+        })
+    };
     (dx, dgamma, dbeta)
 }
 
@@ -231,16 +268,20 @@ fn grad_input_row(
 /// `out[u] = p[j[u]] − q[i[u]]` (rows of `C`), then ReLU when `relu`. Indices must be rows of
 /// `p` and `q`.
 pub fn gather_sub(p: &[f32], q: &[f32], c: usize, rows_j: &[u32], rows_i: &[u32], relu: bool) -> Vec<f32> {
-    fill_blocks(rows_j.len() * c, c, |first, out| {
-        for (u, o) in out.chunks_exact_mut(c).enumerate() {
-            let (j, i) = (rows_j[first + u] as usize, rows_i[first + u] as usize);
-            let (pr, qr, o) = (&p[j * c..(j + 1) * c], &q[i * c..(i + 1) * c], &mut o[..c]);
-            for ch in 0..c {
-                let v = pr[ch] - qr[ch];
-                o[ch].write(if relu { v.max(0.0) } else { v });
+    assert_eq!(rows_j.len(), rows_i.len(), "gather_sub: index lists differ in length");
+    // SAFETY: every row `o` of every block is written in full.
+    unsafe {
+        fill_blocks(rows_j.len() * c, c, |first, out| {
+            for (u, o) in out.chunks_exact_mut(c).enumerate() {
+                let (j, i) = (rows_j[first + u] as usize, rows_i[first + u] as usize);
+                let (pr, qr, o) = (&p[j * c..(j + 1) * c], &q[i * c..(i + 1) * c], &mut o[..c]);
+                for ch in 0..c {
+                    let v = pr[ch] - qr[ch];
+                    o[ch].write(if relu { v.max(0.0) } else { v });
+                }
             }
-        }
-    })
+        })
+    }
 }
 
 /// An activation after a product.
@@ -343,28 +384,57 @@ pub fn matmul(x: &[f32], w: &[f32], m: usize, k: usize, n: usize, b: Option<&[f3
 /// then ReLU when `relu`. Slots must be rows of `x`.
 pub fn gather_max(x: &[f32], c: usize, slots: &[u32], k: usize, relu: bool) -> Vec<f32> {
     let r = slots.len().checked_div(k).unwrap_or(0);
-    fill_blocks(r * c, c, |first, out| {
-        let mut acc = vec![f32::NEG_INFINITY; c];
-        for (n, o) in out.chunks_exact_mut(c).enumerate() {
-            let i = first + n;
-            acc.fill(f32::NEG_INFINITY);
-            for s in 0..k {
-                let j = slots[s * r + i] as usize;
-                let (xr, acc) = (&x[j * c..(j + 1) * c], &mut acc[..c]);
-                for ch in 0..c {
-                    acc[ch] = acc[ch].max(xr[ch]);
+    // SAFETY: every row `o` of every block is written in full (`acc` has `c` values).
+    unsafe {
+        fill_blocks(r * c, c, |first, out| {
+            let mut acc = vec![f32::NEG_INFINITY; c];
+            for (n, o) in out.chunks_exact_mut(c).enumerate() {
+                let i = first + n;
+                acc.fill(f32::NEG_INFINITY);
+                for s in 0..k {
+                    let j = slots[s * r + i] as usize;
+                    let (xr, acc) = (&x[j * c..(j + 1) * c], &mut acc[..c]);
+                    for ch in 0..c {
+                        acc[ch] = acc[ch].max(xr[ch]);
+                    }
+                }
+                for (o, &v) in o.iter_mut().zip(&acc) {
+                    o.write(if relu { v.max(0.0) } else { v });
                 }
             }
-            for (o, &v) in o.iter_mut().zip(&acc) {
-                o.write(if relu { v.max(0.0) } else { v });
-            }
-        }
-    })
+        })
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    #[should_panic(expected = "not whole rows")]
+    fn bn_apply_refuses_a_ragged_length() {
+        let f = bn_frame(&[1.0, 2.0, 3.0, 4.0], 2, None, &[1.0; 2], &[0.0; 2], 1e-5);
+        let _ = bn_apply(&[1.0, 2.0, 3.0], 2, &f, true);
+    }
+
+    #[test]
+    #[should_panic(expected = "not whole rows")]
+    fn add_bias_refuses_a_ragged_length() {
+        let _ = add_bias(&[1.0; 7], 3, &[0.5; 3], Act::Relu);
+    }
+
+    #[test]
+    #[should_panic(expected = "not whole rows")]
+    fn bn_backward_refuses_a_ragged_length() {
+        let f = bn_frame(&[1.0, 2.0, 3.0, 4.0], 2, None, &[1.0; 2], &[0.0; 2], 1e-5);
+        let _ = bn_backward(&[1.0; 5], &[1.0; 5], 2, None, &[1.0; 2], &f, false);
+    }
+
+    #[test]
+    #[should_panic(expected = "not whole rows")]
+    fn zero_channels_are_refused() {
+        let _ = add_bias(&[], 0, &[], Act::None);
+    }
 
     /// Loss `Σ y ⊙ r` for a fixed random `r`, through the kernels' forward, in f64 by hand.
     fn loss(x: &[f32], c: usize, rows: Option<RowWeights>, gamma: &[f32], beta: &[f32], r: &[f32], relu: bool) -> f64 {

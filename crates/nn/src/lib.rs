@@ -5,11 +5,11 @@ pub mod batch;
 pub mod bench;
 pub mod error;
 pub mod infer;
-pub mod kernels;
+pub(crate) mod kernels;
 pub mod loss;
-pub mod metrics;
+pub(crate) mod metrics;
 pub mod model;
-pub mod neighbors;
+pub(crate) mod neighbors;
 pub mod sequence;
 pub mod train;
 

@@ -6,11 +6,10 @@ use serde::{Deserialize, Serialize};
 
 use cmflow_eval::PointErrors;
 use cmflow_eval::flow::passes;
-pub use cmflow_eval::{LIDAR_RES, RADAR_RES, Resolution, cartesian_resolution, resolution_ratio};
 
 /// Per-frame scene-flow metrics.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
-pub struct FlowMetrics {
+pub struct ValidationMetrics {
     pub epe: f64,
     pub acc_s: f64,
     pub acc_r: f64,
@@ -19,14 +18,14 @@ pub struct FlowMetrics {
 
 /// Metrics of one frame: `points` are the pc1 positions, `pred` and `gt` flows (the shortest
 /// length of the three is used).
-pub fn frame_metrics(points: &[[f32; 3]], pred: &[[f32; 3]], gt: &[[f32; 3]]) -> FlowMetrics {
+pub fn frame_metrics(points: &[[f32; 3]], pred: &[[f32; 3]], gt: &[[f32; 3]]) -> ValidationMetrics {
     let n = points.len().min(pred.len()).min(gt.len());
     if n == 0 {
-        return FlowMetrics::default();
+        return ValidationMetrics::default();
     }
     let e = PointErrors::new(&points[..n], &pred[..n], &gt[..n]);
     let mean = |f: &dyn Fn(usize) -> f64| (0..n).map(f).sum::<f64>() / n as f64;
-    FlowMetrics {
+    ValidationMetrics {
         epe: mean(&|i| e.epe[i]),
         acc_s: mean(&|i| f64::from(u8::from(passes(e.epe[i], e.gt_norm[i], 0.05)))),
         acc_r: mean(&|i| f64::from(u8::from(passes(e.epe[i], e.gt_norm[i], 0.10)))),
@@ -37,12 +36,12 @@ pub fn frame_metrics(points: &[[f32; 3]], pred: &[[f32; 3]], gt: &[[f32; 3]]) ->
 /// Running average of per-frame metrics.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct MetricsMean {
-    sum: FlowMetrics,
+    sum: ValidationMetrics,
     frames: usize,
 }
 
 impl MetricsMean {
-    pub fn add(&mut self, m: FlowMetrics) {
+    pub fn add(&mut self, m: ValidationMetrics) {
         self.sum.epe += m.epe;
         self.sum.acc_s += m.acc_s;
         self.sum.acc_r += m.acc_r;
@@ -50,13 +49,9 @@ impl MetricsMean {
         self.frames += 1;
     }
 
-    pub fn frames(&self) -> usize {
-        self.frames
-    }
-
-    pub fn mean(&self) -> FlowMetrics {
+    pub fn mean(&self) -> ValidationMetrics {
         let n = self.frames.max(1) as f64;
-        FlowMetrics {
+        ValidationMetrics {
             epe: self.sum.epe / n,
             acc_s: self.sum.acc_s / n,
             acc_r: self.sum.acc_r / n,
@@ -68,6 +63,7 @@ impl MetricsMean {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cmflow_eval::resolution_ratio;
 
     #[test]
     fn frame_metrics_hand_computed() {

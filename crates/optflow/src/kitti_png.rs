@@ -8,7 +8,7 @@ use cmflow_vod::{FlowField, write_atomic};
 use image::{DynamicImage, ImageBuffer, ImageFormat, Rgb};
 
 use crate::error::{FlowError, Result};
-use crate::flow_files::MaskedFlow;
+use crate::masked::MaskedFlow;
 
 const OFFSET: f32 = 32768.0;
 const SCALE: f32 = 64.0;

@@ -6,7 +6,7 @@ use crate::error::{FlowError, Result};
 
 /// Endpoint-error statistics over the pixels compared.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FlowMetrics {
+pub struct ImageFlowMetrics {
     /// Mean of `‖w_est − w_gt‖₂` (px).
     pub aepe: f64,
     /// Fraction of pixels with endpoint error > 3 px.
@@ -21,7 +21,7 @@ pub struct FlowMetrics {
 /// the ground truth is finite. A non-finite estimate at such a pixel counts as an infinite
 /// error (an outlier; AEPE becomes infinite), so a broken estimator cannot look good.
 /// Errors on size mismatch; with no pixel to compare, the rates are NaN and `count` is 0.
-pub fn flow_metrics(estimate: &FlowField, truth: &FlowField, valid: Option<&[bool]>) -> Result<FlowMetrics> {
+pub fn flow_metrics(estimate: &FlowField, truth: &FlowField, valid: Option<&[bool]>) -> Result<ImageFlowMetrics> {
     let n = truth.width as usize * truth.height as usize;
     if (estimate.width, estimate.height) != (truth.width, truth.height) {
         return Err(FlowError::SizeMismatch {
@@ -67,7 +67,7 @@ pub fn flow_metrics(estimate: &FlowField, truth: &FlowField, valid: Option<&[boo
         }
     }
     let c = count as f64;
-    Ok(FlowMetrics {
+    Ok(ImageFlowMetrics {
         aepe: sum / c,
         outliers_3px: outliers as f64 / c,
         fl: fl as f64 / c,

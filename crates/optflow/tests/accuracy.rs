@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use cmflow_optflow::test_patterns::synthetic_pair;
-use cmflow_optflow::{FlowMetrics, FlowParams, border_mask, estimate_flow, flow_metrics};
+use cmflow_optflow::{FlowParams, ImageFlowMetrics, border_mask, estimate_flow, flow_metrics};
 
 /// Estimates the flow of the texture moved by `flow` and scores it away from the border.
 fn recover(
@@ -12,7 +12,7 @@ fn recover(
     margin: u32,
     params: &FlowParams,
     flow: impl Fn(f64, f64) -> (f64, f64) + Sync,
-) -> FlowMetrics {
+) -> ImageFlowMetrics {
     let (from, to, truth) = synthetic_pair(width, height, 7, flow).unwrap();
     let started = Instant::now();
     let estimate = estimate_flow(&from, &to, params).unwrap();

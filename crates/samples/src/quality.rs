@@ -10,16 +10,19 @@ use cmflow_supervision::{MotionLabelParams, motion_labels};
 
 use crate::Sample;
 
-/// Confusion counts of a moving/static label against the true motion (positive = moving).
+/// Confusion counts of a moving/static pseudo label against the true motion, **positive =
+/// moving** (the label's job is to find movers). Not `cmflow_eval::Confusion`, whose positive
+/// class is static as the official segmentation metric counts it. Ratios with an empty
+/// denominator are `None`, never NaN.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Confusion {
+pub struct LabelConfusion {
     pub true_moving: usize,
     pub false_moving: usize,
     pub missed_moving: usize,
     pub true_static: usize,
 }
 
-impl Confusion {
+impl LabelConfusion {
     fn add(&mut self, predicted_moving: bool, truly_moving: bool) {
         match (predicted_moving, truly_moving) {
             (true, true) => self.true_moving += 1,
@@ -29,12 +32,12 @@ impl Confusion {
         }
     }
 
-    fn ratio(a: usize, b: usize) -> f64 {
-        if b == 0 { f64::NAN } else { a as f64 / b as f64 }
+    fn ratio(a: usize, b: usize) -> Option<f64> {
+        (b > 0).then(|| a as f64 / b as f64)
     }
 
     /// IoU of the moving class.
-    pub fn moving_iou(&self) -> f64 {
+    pub fn moving_iou(&self) -> Option<f64> {
         Self::ratio(
             self.true_moving,
             self.true_moving + self.false_moving + self.missed_moving,
@@ -42,23 +45,23 @@ impl Confusion {
     }
 
     /// IoU of the static class.
-    pub fn static_iou(&self) -> f64 {
+    pub fn static_iou(&self) -> Option<f64> {
         Self::ratio(
             self.true_static,
             self.true_static + self.false_moving + self.missed_moving,
         )
     }
 
-    /// Mean of the two IoUs (the paper's mIoU).
-    pub fn miou(&self) -> f64 {
-        (self.moving_iou() + self.static_iou()) / 2.0
+    /// Mean of the two IoUs; `None` unless both are defined.
+    pub fn miou(&self) -> Option<f64> {
+        Some((self.moving_iou()? + self.static_iou()?) / 2.0)
     }
 
     /// Moving precision and recall.
-    pub fn precision(&self) -> f64 {
+    pub fn precision(&self) -> Option<f64> {
         Self::ratio(self.true_moving, self.true_moving + self.false_moving)
     }
-    pub fn recall(&self) -> f64 {
+    pub fn recall(&self) -> Option<f64> {
         Self::ratio(self.true_moving, self.true_moving + self.missed_moving)
     }
 }
@@ -69,11 +72,11 @@ pub struct PseudoLabelQuality {
     pub samples: usize,
     pub points: usize,
     /// S^v (odometer radial velocity), S^l (LiDAR tracks), S (fused) against the true motion.
-    pub radial: Confusion,
-    pub lidar: Option<Confusion>,
-    pub fused: Confusion,
+    pub radial: LabelConfusion,
+    pub lidar: Option<LabelConfusion>,
+    pub fused: LabelConfusion,
     /// S^fg against the annotated foreground (positive = foreground).
-    pub foreground: Option<Confusion>,
+    pub foreground: Option<LabelConfusion>,
     /// Mean end-point error of F^fg on points that are foreground in both, metres.
     pub foreground_flow_epe: Option<f64>,
     /// Fraction of points with a valid camera cue (projection in the image, finite flow).
@@ -92,7 +95,7 @@ pub fn pseudo_label_quality<'a>(
     params: &MotionLabelParams,
 ) -> Option<PseudoLabelQuality> {
     let mut q = PseudoLabelQuality::default();
-    let (mut lidar, mut fg) = (Confusion::default(), Confusion::default());
+    let (mut lidar, mut fg) = (LabelConfusion::default(), LabelConfusion::default());
     let (mut have_lidar, mut epe_sum, mut epe_n) = (false, 0.0, 0usize);
     let (mut camera_valid, mut camera_points) = (0usize, 0usize);
     for s in samples {
@@ -145,7 +148,7 @@ pub fn pseudo_label_quality<'a>(
         return None;
     }
     q.lidar = have_lidar.then_some(lidar);
-    q.foreground = (fg != Confusion::default()).then_some(fg);
+    q.foreground = (fg != LabelConfusion::default()).then_some(fg);
     q.foreground_flow_epe = (epe_n > 0).then(|| epe_sum / epe_n as f64);
     q.camera_valid = (camera_points > 0).then(|| camera_valid as f64 / camera_points as f64);
     Some(q)
@@ -153,14 +156,11 @@ pub fn pseudo_label_quality<'a>(
 
 impl std::fmt::Display for PseudoLabelQuality {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let percent = |v: f64, decimals: usize| {
-            if v.is_nan() {
-                "n/a".to_owned()
-            } else {
-                format!("{:.*}", decimals, 100.0 * v)
-            }
+        let percent = |v: Option<f64>, decimals: usize| match v {
+            Some(v) => format!("{:.*}", decimals, 100.0 * v),
+            None => "n/a".to_owned(),
         };
-        let pct = |v: f64| percent(v, 1);
+        let pct = |v: Option<f64>| percent(v, 1);
         writeln!(
             f,
             "Pseudo-label quality against ground truth ({} samples, {} points):\n",
@@ -168,13 +168,13 @@ impl std::fmt::Display for PseudoLabelQuality {
         )?;
         // Two decimals and the raw counts: fusion changes a handful of points, and a user
         // comparing S with S^v should see by how many.
-        let pct2 = |v: f64| percent(v, 2);
+        let pct2 = |v: Option<f64>| percent(v, 2);
         writeln!(
             f,
             "| label | moving IoU | static IoU | mIoU | moving precision | moving recall | moving found | false moving | moving missed |"
         )?;
         writeln!(f, "| --- | --- | --- | --- | --- | --- | --- | --- | --- |")?;
-        let mut row = |name: &str, c: &Confusion| {
+        let mut row = |name: &str, c: &LabelConfusion| {
             writeln!(
                 f,
                 "| {name} | {} | {} | {} | {} | {} | {} | {} | {} |",
@@ -205,7 +205,7 @@ impl std::fmt::Display for PseudoLabelQuality {
             writeln!(f, "F^fg (box flow) EPE on true foreground points: {epe:.3} m")?;
         }
         if let Some(c) = self.camera_valid {
-            writeln!(f, "camera cue valid on {} % of points", pct(c))?;
+            writeln!(f, "camera cue valid on {} % of points", pct(Some(c)))?;
         }
         if let Some(t) = &self.tracking {
             writeln!(

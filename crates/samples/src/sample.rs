@@ -17,6 +17,16 @@ pub enum SampleError {
     Vod(#[from] cmflow_vod::VodError),
 }
 
+/// The position of a radar point stored as `x y z RCS v_r`.
+pub fn point_xyz(p: &[f32; 5]) -> [f32; 3] {
+    [p[0], p[1], p[2]]
+}
+
+/// The positions of a cloud of `x y z RCS v_r` points.
+pub fn cloud_xyz(cloud: &[[f32; 5]]) -> Vec<[f32; 3]> {
+    cloud.iter().map(point_xyz).collect()
+}
+
 /// Where one frame pair sits in its recording.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct PairPlace {

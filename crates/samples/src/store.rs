@@ -151,6 +151,19 @@ impl SampleStore {
         Ok(())
     }
 
+    /// Every sample of a split in manifest order (clips in order, frames consecutive), at most
+    /// `limit` of them (the first ones) when given.
+    pub fn load_split(&self, split: Split, limit: Option<usize>) -> Result<Vec<Sample>, SampleError> {
+        let manifest = self.read_manifest(split)?;
+        let take = limit.unwrap_or(usize::MAX);
+        manifest
+            .samples
+            .iter()
+            .take(take)
+            .map(|e| self.load(split, e))
+            .collect()
+    }
+
     /// Loads one sample of a split by manifest entry.
     pub fn load(&self, split: Split, entry: &ManifestEntry) -> Result<Sample, SampleError> {
         Sample::read(&self.split_dir(split).join(&entry.file))

@@ -323,7 +323,7 @@ fn train_split_with_lidar_tracks_stores_foreground_labels() {
     let quality = report.quality.expect("quality report");
     let lidar = quality.lidar.expect("LiDAR label scored");
     assert_eq!((lidar.true_moving, lidar.false_moving, lidar.missed_moving), (5, 0, 0));
-    assert_eq!(quality.foreground.unwrap().recall(), 1.0);
+    assert_eq!(quality.foreground.unwrap().recall(), Some(1.0));
     assert!(quality.foreground_flow_epe.unwrap() < 1e-5);
     let fg = sample.fg_mask.as_ref().unwrap();
     let score = sample.fg_score.as_ref().unwrap();

@@ -54,7 +54,7 @@ pub use preview::{PreviewFiles, write_preview};
 pub use stats::SimSummary;
 
 /// Name of the split file written at the output root.
-pub const SPLIT_FILE: &str = "splits.toml";
+pub const SPLIT_FILE: &str = cmflow_vod::LOG_SPLIT_FILE;
 /// Name of the resolved config written at the output root.
 pub const CONFIG_FILE: &str = "sim_config.toml";
 

@@ -1,6 +1,6 @@
 //! Ground-truth scene flow and motion mask from annotated boxes (SPEC §1.5).
 
-use cmflow_geometry::{Transform3, Vec3};
+use cmflow_geometry::{Transform3, Vec3, rigid_flow};
 
 use crate::BoxFlow;
 
@@ -18,11 +18,6 @@ impl GroundTruth {
     pub fn moving(&self) -> usize {
         self.is_static.iter().filter(|s| !**s).count()
     }
-}
-
-/// The flow a static point has under the ego motion: `T·p − p`.
-pub fn rigid_flow(points: &[Vec3], radar2_from_radar1: &Transform3) -> Vec<Vec3> {
-    points.iter().map(|p| radar2_from_radar1.apply(p) - p).collect()
 }
 
 /// A foreground point is moving when its box flow differs from the rigid flow by more than

@@ -22,9 +22,10 @@ mod motion_labels;
 mod stationary;
 
 pub use box_flow::{BoxFlow, BoxFlowStats, FrameBoxes, box_flow};
+pub use cmflow_geometry::rigid_flow;
 pub use compat::Compat;
 pub use doppler::{DopplerCheckParams, doppler_check};
-pub use ground_truth::{GroundTruth, ground_truth, rigid_flow};
+pub use ground_truth::{GroundTruth, ground_truth};
 pub use motion_labels::{
     MotionLabelParams, MotionLabels, ego_radial_velocity, lidar_moving, motion_labels, radial_velocity_static,
 };

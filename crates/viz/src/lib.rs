@@ -12,6 +12,7 @@ mod canvas;
 mod colors;
 mod flow_wheel;
 mod overlay;
+mod pair_picture;
 mod plot;
 #[cfg(feature = "rerun")]
 mod recording;
@@ -21,7 +22,8 @@ pub use canvas::{Canvas, hstack};
 pub use colors::{Color, heat_color, palette};
 pub use flow_wheel::{flow_color, flow_to_rgb};
 pub use overlay::{ImagePoint, overlay_points};
-pub use plot::{PlotSpec, Series, line_plot};
+pub use pair_picture::{CameraView, LEGEND, PairScene, SceneLook, pair_picture, write_pair_picture};
+pub use plot::{PlotSpec, Series, line_plot, trajectory_plot};
 #[cfg(feature = "rerun")]
 pub use recording::{CameraScene, RadarScene, Recording};
 
@@ -32,6 +34,8 @@ use std::path::{Path, PathBuf};
 pub enum VizError {
     #[error("{path}: PNG encoding failed: {message}")]
     Encode { path: PathBuf, message: String },
+    #[error("{path}: cannot decode the image: {message}")]
+    Decode { path: PathBuf, message: String },
     #[error(transparent)]
     Write(#[from] cmflow_vod::VodError),
     #[error("{path}: rerun recording: {message}")]

@@ -12,6 +12,22 @@ use plotters::style::{Color as _, FontStyle, register_font};
 
 use crate::{Color, VizError};
 
+/// Writes the trajectory plot of one clip: each run's positions (row-major 4×4 poses in the
+/// first radar frame) seen from above, x forward up, y left to the left as on a map.
+pub fn trajectory_plot(path: &Path, clip: &str, runs: &[(&str, &[[f64; 16]])]) -> Result<(), VizError> {
+    let series: Vec<Series> = runs
+        .iter()
+        .map(|(name, poses)| Series::new(*name, poses.iter().map(|p| (-p[7], p[3])).collect()))
+        .collect();
+    let mut spec = PlotSpec::new(
+        format!("{clip}: trajectory in the first radar frame"),
+        "−y (right) [m]",
+        "x (forward) [m]",
+    );
+    spec.equal_axes = true;
+    line_plot(path, &spec, &series)
+}
+
 /// One named line.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Series {

@@ -215,6 +215,26 @@ fn natural_key(name: &str) -> (String, u64, String) {
     (stem.to_owned(), digits.parse().unwrap_or(u64::MAX), name.to_owned())
 }
 
+/// The clip list a log root may carry beside its sensor folders (the simulator writes one).
+pub const LOG_SPLIT_FILE: &str = "splits.toml";
+
+/// The clips and split of the log at `root`: `split_file` when given, else `ROOT/splits.toml`
+/// when the log has one, else CMFlow's View-of-Delft split (built in). Logs which it took.
+pub fn clips_of_log(root: &std::path::Path, split_file: Option<&std::path::Path>) -> Result<ClipSet> {
+    let beside = root.join(LOG_SPLIT_FILE);
+    match split_file {
+        Some(path) => ClipSet::read(path),
+        None if beside.is_file() => {
+            tracing::info!("clips and split from {}", beside.display());
+            ClipSet::read(&beside)
+        }
+        None => {
+            tracing::info!("clips and split: CMFlow's View-of-Delft split (built in)");
+            Ok(builtin_cmflow_clips())
+        }
+    }
+}
+
 /// CMFlow's clip table and split of View-of-Delft (SPEC §1.1).
 pub fn builtin_cmflow_clips() -> ClipSet {
     const TABLE: [(u32, FrameId, FrameId); 24] = [
@@ -314,6 +334,25 @@ mod tests {
             }
             assert!(listed > 0);
         }
+    }
+
+    #[test]
+    fn a_log_takes_the_given_file_then_its_own_then_the_builtin_split() {
+        let dir = tempfile::tempdir().unwrap();
+        let builtin = builtin_cmflow_clips();
+        assert_eq!(clips_of_log(dir.path(), None).unwrap(), builtin);
+        let one_clip = |name: &str| {
+            let clips = BTreeMap::from([(name.to_owned(), ClipRange { first: 0, last: 9 })]);
+            ClipSet::new(clips, vec![name.to_owned()], vec![], vec![]).unwrap()
+        };
+        let own = one_clip("own");
+        own.write(&dir.path().join(LOG_SPLIT_FILE)).unwrap();
+        assert_eq!(clips_of_log(dir.path(), None).unwrap(), own);
+        let given = dir.path().join("other.toml");
+        let other = one_clip("other");
+        other.write(&given).unwrap();
+        assert_eq!(clips_of_log(dir.path(), Some(&given)).unwrap(), other);
+        assert!(clips_of_log(dir.path(), Some(&dir.path().join("missing.toml"))).is_err());
     }
 
     #[test]

@@ -18,7 +18,7 @@ pub mod rig;
 mod timestamps;
 
 pub use calib::{read_calib, write_calib};
-pub use clips::{ClipRange, ClipSet, Split, builtin_cmflow_clips};
+pub use clips::{ClipRange, ClipSet, LOG_SPLIT_FILE, Split, builtin_cmflow_clips, clips_of_log};
 pub use error::VodError;
 pub use flo::{FlowField, read_flo, write_flo};
 pub use fsutil::{temp_path_beside, write_atomic};

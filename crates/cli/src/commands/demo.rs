@@ -3,7 +3,6 @@
 //! baseline (self-supervised losses only), evaluate both and ICP on the test split, and write a
 //! report with the table, the loss curves and pictures. Each stage reuses its finished work.
 
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -13,15 +12,14 @@ use cmflow_nn::error::NnError;
 use cmflow_nn::loss::Supervision;
 use cmflow_nn::train::{EpochLog, TrainConfig, TrainOptions, train_with_options};
 use cmflow_nn::{ModelKind, SizePreset};
-use cmflow_samples::{
-    FlowSource, PrepareConfig, PrepareError, PrepareOptions, PrepareReport, Progress, Sample, TrackSource, prepare,
-};
+use cmflow_samples::{FlowSource, PrepareConfig, PrepareError, PrepareOptions, PrepareReport, Sample, TrackSource};
 use cmflow_sim::{Preset, SimSummary};
 use cmflow_vod::{ClipSet, Split, write_atomic};
 
 use super::scoring::{self, Method, Scored};
 use super::simulate::{resolve_config, run_simulation};
 use crate::logging;
+use cmflow_eval::{DemoReport, DemoResults, MethodResult};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -71,7 +69,7 @@ fn prepare_store(sim_dir: &Path, store: &Path, runs: &Path) -> anyhow::Result<Pr
         flow: Some(FlowSource::Estimate(config.optical_flow.clone())),
         config,
     };
-    let mut result = prepare_with_bar(&options);
+    let mut result = super::prepare::prepare_with_bar(&options);
     if let Err(PrepareError::ConfigMismatch { .. }) = &result {
         // The demo owns its folder: a store from another cmflow version is rebuilt, and the
         // runs trained on it go with it.
@@ -83,56 +81,31 @@ fn prepare_store(sim_dir: &Path, store: &Path, runs: &Path) -> anyhow::Result<Pr
         if runs.is_dir() {
             std::fs::remove_dir_all(runs).with_context(|| format!("remove {}", runs.display()))?;
         }
-        result = prepare_with_bar(&options);
+        result = super::prepare::prepare_with_bar(&options);
     }
     result.with_context(|| format!("prepare {}", sim_dir.display()))
 }
 
-fn prepare_with_bar(options: &PrepareOptions) -> Result<PrepareReport, PrepareError> {
-    let bar = std::sync::OnceLock::new();
-    let result = prepare(options, &|event| match event {
-        Progress::Start { pairs } => {
-            let _ = bar.set(logging::progress_bar(pairs as u64, "prepare"));
-        }
-        Progress::Pair => {
-            if let Some(b) = bar.get() {
-                b.inc(1);
-            }
-        }
-    });
-    logging::clear_progress();
-    result
-}
+/// The demo's methods, as named in its tables.
+const CROSS_MODAL: &str = "CMFlow (o,l,c)";
+const RAFLOW: &str = "RaFlow";
+const ICP: &str = "ICP";
+const ORACLE: &str = "ego-motion oracle";
 
-/// The two trained models of the demo: CMFlow with every cross-modal loss, and RaFlow.
-fn train_configs(args: &Args, store: &Path) -> Vec<(&'static str, &'static str, TrainConfig)> {
-    let base = TrainConfig {
+/// The config of one of the two trained models: CMFlow with every cross-modal loss, or RaFlow.
+fn train_config(args: &Args, model: ModelKind) -> TrainConfig {
+    TrainConfig {
+        model,
+        supervision: if model == ModelKind::Raflow {
+            Supervision::NONE
+        } else {
+            Supervision::ALL
+        },
         size: SizePreset::Small,
         epochs: args.epochs,
         seed: args.seed,
-        camera: super::train::store_camera(store).unwrap_or_default(),
         ..TrainConfig::default()
-    };
-    vec![
-        (
-            "CMFlow (o,l,c)",
-            "cmflow",
-            TrainConfig {
-                model: ModelKind::Cmflow,
-                supervision: Supervision::ALL,
-                ..base.clone()
-            },
-        ),
-        (
-            "RaFlow",
-            "raflow",
-            TrainConfig {
-                model: ModelKind::Raflow,
-                supervision: Supervision::NONE,
-                ..base
-            },
-        ),
-    ]
+    }
 }
 
 /// Trains one model unless the run folder already holds a finished run of the same config.
@@ -140,7 +113,7 @@ fn train_once(name: &str, cfg: &TrainConfig, store: &Path, run: &Path) -> anyhow
     let done = std::fs::read_to_string(run.join("config.json"))
         .ok()
         .and_then(|t| serde_json::from_str::<TrainConfig>(&t).ok())
-        .is_some_and(|c| &c == cfg)
+        .is_some_and(|c| c == cfg.resolved(store))
         && run.join("best.safetensors").is_file();
     if done
         && let Ok(log) = cmflow_nn::train::read_metrics_log(run)
@@ -191,57 +164,67 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     super::prepare::print_report(&store, &report);
 
     let mut logs = Vec::new();
-    let mut methods = Vec::new();
-    for (name, dir, cfg) in train_configs(&args, &store) {
+    let mut trained = |name: &'static str, dir: &str, model| -> anyhow::Result<Method> {
         let run = runs.join(dir);
-        logs.push((name, train_once(name, &cfg, &store, &run)?));
-        methods.push((name, Method::Model { run, checkpoint: None }));
-    }
-    methods.push(("ICP", Method::Icp(cmflow_eval::IcpConfig::default())));
-    methods.push(("ego-motion oracle", Method::EgoOracle));
+        logs.push((name, train_once(name, &train_config(&args, model), &store, &run)?));
+        Ok(Method::Model { run, checkpoint: None })
+    };
+    let cross_modal = trained(CROSS_MODAL, "cmflow", ModelKind::Cmflow)?;
+    let raflow = trained(RAFLOW, "raflow", ModelKind::Raflow)?;
 
     let test = scoring::load_split(&store, Split::Test)?;
-    let mut scored = Vec::new();
-    for (name, method) in &methods {
-        scored.push((*name, scoring::score(method, &test, name)?));
-    }
-    let rows: Vec<(&str, &cmflow_eval::Summary)> = scored.iter().map(|(n, s)| (*n, &s.summary)).collect();
-    let table = cmflow_eval::markdown_table(&rows);
-    println!("\nTest split ({} frame pairs):\n\n{table}", test.len());
+    let scores = DemoScores {
+        cross_modal: scoring::score(&cross_modal, &test, CROSS_MODAL)?,
+        raflow: scoring::score(&raflow, &test, RAFLOW)?,
+        icp: scoring::score(&Method::Icp(cmflow_eval::IcpConfig::default()), &test, ICP)?,
+        oracle: scoring::score(&Method::EgoOracle, &test, ORACLE)?,
+    };
+    let results = scores.results();
+    let rows: Vec<(&str, &cmflow_eval::Summary)> = results.all().iter().map(|m| (m.name, m.summary)).collect();
+    println!(
+        "\nTest split ({} frame pairs):\n\n{}",
+        test.len(),
+        cmflow_eval::markdown_table(&rows)
+    );
 
     let log_refs: Vec<(&str, &[EpochLog])> = logs.iter().map(|(n, l)| (*n, l.as_slice())).collect();
     let (loss_png, val_png) = (pictures.join("loss.png"), pictures.join("val_epe.png"));
     super::curves::write_curves(&log_refs, &loss_png, &val_png)?;
-    let shown = pictures_of(&sim_dir, &test, &scored[0].1, &pictures, 3)?;
-    let trajectories = scoring::clip_trajectories(&test, &scored[0].1.predictions)?;
-    let icp_trajectories = scoring::clip_trajectories(&test, &scored[2].1.predictions)?;
+    let shown = pictures_of(&sim_dir, &test, &scores.cross_modal, &pictures, 3)?;
+    let trajectories = cmflow_eval::clip_trajectories(&test, &scores.cross_modal.predictions)?;
+    let icp_trajectories = cmflow_eval::clip_trajectories(&test, &scores.icp.predictions)?;
     let mut trajectory_pictures = Vec::new();
     for (t, icp) in trajectories.iter().zip(&icp_trajectories) {
         let path = pictures.join(format!("trajectory_{}.png", t.clip));
         let series = [
             ("recorded", t.recorded.as_slice()),
-            (scored[0].0, t.predicted.as_slice()),
-            ("ICP", icp.predicted.as_slice()),
+            (CROSS_MODAL, t.predicted.as_slice()),
+            (ICP, icp.predicted.as_slice()),
         ];
-        scoring::plot_trajectory(&path, &t.clip, &series)?;
+        cmflow_viz::trajectory_plot(&path, &t.clip, &series)?;
         trajectory_pictures.push(path);
     }
 
-    let md = render_report(&ReportParts {
-        args: &args,
-        sim_dir: &sim_dir,
-        store: &store,
-        summary: &summary,
-        prepare: &report,
-        table: &table,
-        scored: &scored,
-        trajectories: &scoring::trajectory_lines(&trajectories),
-        loss_png: &loss_png,
-        val_png: &val_png,
-        shown: &shown,
-        trajectory_pictures: &trajectory_pictures,
+    let rel = |path: &Path| relative(&args.out, path);
+    let preset = args.preset.to_string();
+    let md = cmflow_eval::render_demo_report(&DemoReport {
+        preset: &preset,
+        seed: args.seed,
+        epochs: args.epochs,
         seconds: started.elapsed().as_secs_f64(),
-    })?;
+        results,
+        trajectory_table: &cmflow_eval::trajectory_table(&trajectories),
+        trajectory_pictures: &trajectory_pictures.iter().map(|p| rel(p)).collect::<Vec<_>>(),
+        loss_png: &rel(&loss_png),
+        val_png: &rel(&val_png),
+        legend: cmflow_viz::LEGEND,
+        pictures: &shown.iter().map(|(id, p)| (id.clone(), rel(p))).collect::<Vec<_>>(),
+        label_quality: report.quality.as_ref().map(ToString::to_string),
+        store: &store.display().to_string(),
+        store_summaries: &report.summaries.iter().map(ToString::to_string).collect::<Vec<_>>(),
+        sim_dir: &sim_dir.display().to_string(),
+        sim_summary: summary.to_string(),
+    });
     let report_path = args.out.join("report.md");
     write_atomic(&report_path, md.as_bytes())?;
     println!(
@@ -252,101 +235,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-struct ReportParts<'a> {
-    args: &'a Args,
-    sim_dir: &'a Path,
-    store: &'a Path,
-    summary: &'a SimSummary,
-    prepare: &'a PrepareReport,
-    table: &'a str,
-    scored: &'a [(&'a str, Scored)],
-    trajectories: &'a str,
-    loss_png: &'a Path,
-    val_png: &'a Path,
-    shown: &'a [(String, PathBuf)],
-    trajectory_pictures: &'a [PathBuf],
-    seconds: f64,
+/// The demo's methods by role (not by position).
+struct DemoScores {
+    cross_modal: Scored,
+    raflow: Scored,
+    icp: Scored,
+    oracle: Scored,
 }
 
-/// Whether the cross-modal model beats the others on EPE, said plainly either way.
-fn verdict(scored: &[(&str, Scored)]) -> String {
-    let epe = |i: usize| scored[i].1.summary.epe;
-    let (cm, ra, icp) = (epe(0), epe(1), epe(2));
-    let ahead = cm < ra && cm < icp;
-    format!(
-        "{}: {} EPE {cm:.4} m, {} {ra:.4} m, ICP {icp:.4} m.",
-        if ahead {
-            "The cross-modal model is ahead of RaFlow and ICP on EPE"
-        } else {
-            "Finding: the cross-modal model is NOT ahead of both RaFlow and ICP on EPE in this run"
-        },
-        scored[0].0,
-        scored[1].0,
-    )
-}
-
-fn render_report(p: &ReportParts) -> anyhow::Result<String> {
-    let rel = |path: &Path| relative(&p.args.out, path);
-    let mut md = String::new();
-    writeln!(md, "# cmflow demo\n")?;
-    writeln!(
-        md,
-        "Simulated `{}` drive (seed {}) → samples with cross-modal pseudo labels → CMFlow (small, \
-         losses o,l,c) and RaFlow (small, self-supervised losses) trained {} epochs each → scored on \
-         the test split against ICP. This invocation took {:.0} s (stages finished by an earlier run \
-         are reused).\n",
-        p.args.preset, p.args.seed, p.args.epochs, p.seconds
-    )?;
-    writeln!(md, "## Test split results\n\n{}\n", verdict(p.scored))?;
-    writeln!(md, "{}\n", p.table)?;
-    writeln!(
-        md,
-        "Metrics as SPEC §5 (per frame, averaged over frames); RNE divides each error by the radar/LiDAR \
-         resolution ratio; segmentation's positive class is static. The ego-motion oracle uses the recorded \
-         ego motion as every point's flow: what a method that only gets the static world right can reach.\n"
-    )?;
-    for (name, s) in p.scored {
-        writeln!(md, "- {name}: {:.1} ms per frame pair", 1e3 * s.seconds_per_frame)?;
+impl DemoScores {
+    fn results(&self) -> DemoResults<'_> {
+        fn result<'a>(name: &'a str, s: &'a Scored) -> MethodResult<'a> {
+            MethodResult {
+                name,
+                summary: &s.summary,
+                ms_per_pair: 1e3 * s.seconds_per_frame,
+            }
+        }
+        DemoResults {
+            cross_modal: result(CROSS_MODAL, &self.cross_modal),
+            raflow: result(RAFLOW, &self.raflow),
+            icp: result(ICP, &self.icp),
+            oracle: result(ORACLE, &self.oracle),
+        }
     }
-    writeln!(md, "\n## Long-term odometry ({})\n\n{}", p.scored[0].0, p.trajectories)?;
-    for path in p.trajectory_pictures {
-        writeln!(md, "![trajectory]({})\n", rel(path))?;
-    }
-    writeln!(
-        md,
-        "## Training\n\n![loss]({})\n\n![val EPE]({})\n",
-        rel(p.loss_png),
-        rel(p.val_png)
-    )?;
-    writeln!(
-        md,
-        "## Predictions of {} on test pairs\n\n{}\n",
-        p.scored[0].0,
-        super::viz::LEGEND
-    )?;
-    for (id, path) in p.shown {
-        writeln!(md, "### {id}\n\n![{id}]({})\n", rel(path))?;
-    }
-    if let Some(q) = &p.prepare.quality {
-        writeln!(
-            md,
-            "## Cross-modal supervision on the train split\n\nPseudo labels from the recorded poses (S^v), \
-             cmflow's LiDAR detector + tracker (S^l, S^fg, F^fg) and optical flow, scored against the \
-             simulator's annotations.\n\n{q}"
-        )?;
-    }
-    writeln!(md, "## Sample store (`{}`)\n\n```", p.store.display())?;
-    for s in &p.prepare.summaries {
-        writeln!(md, "{s}")?;
-    }
-    writeln!(md, "```\n")?;
-    writeln!(
-        md,
-        "## Simulated log (`{}`)\n\n```\n{}\n```",
-        p.sim_dir.display(),
-        p.summary
-    )?;
-    Ok(md)
 }
 
 fn relative(base: &Path, path: &Path) -> String {

@@ -69,15 +69,15 @@ pub fn report(
         1e3 * scored.seconds_per_frame,
         1.0 / scored.seconds_per_frame.max(1e-12)
     );
-    let trajectories = scoring::clip_trajectories(samples, &scored.predictions)?;
+    let trajectories = cmflow_eval::clip_trajectories(samples, &scored.predictions)?;
     if !trajectories.is_empty() {
         println!("\nLong-term odometry (chained ego motion, no loop closure):\n");
-        println!("{}", scoring::trajectory_lines(&trajectories));
+        println!("{}", cmflow_eval::trajectory_table(&trajectories));
     }
     if let Some(dir) = plots {
         for t in &trajectories {
             let path = dir.join(format!("trajectory_{}.png", t.clip.replace('/', "_")));
-            scoring::plot_trajectory(&path, &t.clip, &[("recorded", &t.recorded), (name, &t.predicted)])?;
+            cmflow_viz::trajectory_plot(&path, &t.clip, &[("recorded", &t.recorded), (name, &t.predicted)])?;
             println!("trajectory picture: {}", path.display());
         }
     }

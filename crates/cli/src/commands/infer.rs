@@ -10,9 +10,7 @@ use std::time::Instant;
 use anyhow::Context;
 
 use cmflow_samples::filter_radar_points;
-use cmflow_vod::{
-    ClipSet, FrameId, VodLayout, builtin_cmflow_clips, frame_name, read_calib, read_radar_bin, write_atomic,
-};
+use cmflow_vod::{FrameId, VodLayout, frame_name, read_calib, read_radar_bin, write_atomic};
 
 use super::scoring;
 use crate::logging;
@@ -45,12 +43,8 @@ pub struct Args {
 }
 
 fn clip_frames(root: &Path, clip: &str) -> anyhow::Result<Vec<FrameId>> {
-    let split_file = root.join(cmflow_sim::SPLIT_FILE);
-    let clips = if split_file.is_file() {
-        ClipSet::read(&split_file)?
-    } else {
-        builtin_cmflow_clips()
-    };
+    let split_file = root.join(cmflow_vod::LOG_SPLIT_FILE);
+    let clips = cmflow_vod::clips_of_log(root, None)?;
     let range = clips.clip(clip).with_context(|| {
         format!(
             "no clip {clip:?} in {}",

@@ -2,9 +2,11 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use cmflow_samples::{FlowSource, PrepareConfig, PrepareOptions, PrepareReport, Progress, TrackSource, prepare};
+use cmflow_samples::{
+    FlowSource, PrepareConfig, PrepareError, PrepareOptions, PrepareReport, Progress, TrackSource, prepare,
+};
 use cmflow_supervision::Compat;
-use cmflow_vod::{ClipSet, Split, builtin_cmflow_clips};
+use cmflow_vod::{Split, clips_of_log};
 
 use crate::logging;
 
@@ -51,21 +53,6 @@ pub struct Args {
     compat: Option<Compat>,
 }
 
-fn clip_set(args: &Args) -> anyhow::Result<ClipSet> {
-    let default_file = args.root.join("splits.toml");
-    match &args.split_file {
-        Some(path) => Ok(ClipSet::read(path)?),
-        None if default_file.is_file() => {
-            tracing::info!("clips and split from {}", default_file.display());
-            Ok(ClipSet::read(&default_file)?)
-        }
-        None => {
-            tracing::info!("clips and split: CMFlow's View-of-Delft split (built in)");
-            Ok(builtin_cmflow_clips())
-        }
-    }
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     let mut config: PrepareConfig = match &args.config {
         Some(path) => super::read_config(path)?,
@@ -95,13 +82,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         root: args.root.clone(),
         store: args.out.clone(),
         splits: args.splits.clone(),
-        clips: clip_set(&args)?,
+        clips: clips_of_log(&args.root, args.split_file.as_deref())?,
         tracks,
         flow,
         config,
     };
+    let report = prepare_with_bar(&options)
+        .with_context(|| format!("prepare {} → {}", args.root.display(), args.out.display()))?;
+    print_report(&args.out, &report);
+    Ok(())
+}
+
+/// [`prepare`] with a progress bar over the pairs (shared by `prepare` and `demo`).
+pub fn prepare_with_bar(options: &PrepareOptions) -> Result<PrepareReport, PrepareError> {
     let bar = std::sync::OnceLock::new();
-    let on_progress = |event: Progress| match event {
+    let result = prepare(options, &|event| match event {
         Progress::Start { pairs } => {
             let _ = bar.set(logging::progress_bar(pairs as u64, "prepare"));
         }
@@ -110,12 +105,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 b.inc(1);
             }
         }
-    };
-    let result = prepare(&options, &on_progress);
+    });
     logging::clear_progress();
-    let report = result.with_context(|| format!("prepare {} → {}", args.root.display(), args.out.display()))?;
-    print_report(&args.out, &report);
-    Ok(())
+    result
 }
 
 /// Prints what a prepare run did: counts, per-split statistics, warnings and the pseudo-label

@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 
-use cmflow_eval::{FrameMetrics, IcpConfig, Prediction, Summary, TrajectoryMetrics};
+use cmflow_eval::{FrameMetrics, IcpConfig, Prediction, Summary};
 use cmflow_nn::infer::TrainedRun;
 use cmflow_samples::{Sample, SampleStore};
 use cmflow_vod::Split;
@@ -35,18 +35,13 @@ pub struct Scored {
 
 /// Reads every sample of `split`, in manifest order (clips in order, frames consecutive).
 pub fn load_split(store: &Path, split: Split) -> anyhow::Result<Vec<Sample>> {
-    let store = SampleStore::new(store);
-    let manifest = store.read_manifest(split)?;
+    let samples = SampleStore::new(store).load_split(split, None)?;
     anyhow::ensure!(
-        !manifest.samples.is_empty(),
+        !samples.is_empty(),
         "{}: the {split} split has no samples",
-        store.root().display()
+        store.display()
     );
-    manifest
-        .samples
-        .iter()
-        .map(|entry| store.load(split, entry).map_err(anyhow::Error::from))
-        .collect()
+    Ok(samples)
 }
 
 /// The run folder of a checkpoint file (`RUN/best.safetensors` → `RUN`).
@@ -129,82 +124,4 @@ fn predict_with_model(
         tick();
     }
     Ok(out)
-}
-
-/// One clip's chained odometry: predicted and recorded poses in the first radar frame.
-pub struct ClipTrajectory {
-    pub clip: String,
-    pub metrics: TrajectoryMetrics,
-    pub predicted: Vec<[f64; 16]>,
-    pub recorded: Vec<[f64; 16]>,
-}
-
-/// Long-term odometry of each clip of the split: the chained predicted ego motion against the
-/// chained recorded one (SPEC §5). Clips whose pairs are not consecutive are split there.
-pub fn clip_trajectories(samples: &[Sample], predictions: &[Prediction]) -> anyhow::Result<Vec<ClipTrajectory>> {
-    let mut out = Vec::new();
-    let mut start = 0;
-    for i in 1..=samples.len() {
-        let breaks = i == samples.len()
-            || samples[i].info.clip != samples[i - 1].info.clip
-            || samples[i].info.frame1 != samples[i - 1].info.frame2;
-        if !breaks {
-            continue;
-        }
-        let range = start..i;
-        start = i;
-        let Some(pred) = range
-            .clone()
-            .map(|k| predictions[k].transform)
-            .collect::<Option<Vec<[f32; 16]>>>()
-        else {
-            continue;
-        };
-        let gt: Vec<[f32; 16]> = range.clone().map(|k| samples[k].radar2_from_radar1).collect();
-        let (pred, gt) = (cmflow_eval::chain(&pred)?, cmflow_eval::chain(&gt)?);
-        let metrics = cmflow_eval::compare_trajectories(&pred, &gt)?;
-        out.push(ClipTrajectory {
-            clip: samples[range.start].info.clip.clone(),
-            metrics,
-            predicted: pred,
-            recorded: gt,
-        });
-    }
-    Ok(out)
-}
-
-/// Writes the trajectory plot of one clip: recorded vs predicted positions seen from above.
-pub fn plot_trajectory(path: &Path, clip: &str, runs: &[(&str, &[[f64; 16]])]) -> anyhow::Result<()> {
-    let series: Vec<cmflow_viz::Series> = runs
-        .iter()
-        .map(|(name, poses)| {
-            // Radar frame: x forward, y left; plotted with y to the left as on a map.
-            cmflow_viz::Series::new(*name, poses.iter().map(|p| (-p[7], p[3])).collect())
-        })
-        .collect();
-    let mut spec = cmflow_viz::PlotSpec::new(
-        format!("{clip}: trajectory in the first radar frame"),
-        "−y (right) [m]",
-        "x (forward) [m]",
-    );
-    spec.equal_axes = true;
-    cmflow_viz::line_plot(path, &spec, &series)?;
-    Ok(())
-}
-
-/// One line per clip: ATE, final error, drift.
-pub fn trajectory_lines(trajectories: &[ClipTrajectory]) -> String {
-    let mut s = String::from("| clip | frames | path [m] | ATE [m] | final error [m] | drift [%/100 m] |\n");
-    s.push_str("| --- | --- | --- | --- | --- | --- |\n");
-    for ClipTrajectory { clip, metrics: m, .. } in trajectories {
-        s.push_str(&format!(
-            "| {clip} | {} | {:.1} | {:.3} | {:.3} | {} |\n",
-            m.frames,
-            m.path_length_m,
-            m.ate_rmse_m,
-            m.final_error_m,
-            m.drift_percent_per_100m.map_or("–".into(), |d| format!("{d:.2}"))
-        ));
-    }
-    s
 }

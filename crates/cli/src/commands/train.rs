@@ -2,7 +2,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use cmflow_nn::loss::{CameraModel, Supervision};
+use cmflow_nn::loss::Supervision;
 use cmflow_nn::train::{DeviceChoice, TrainConfig, TrainOptions, TrainProgress, train_with_options};
 use cmflow_nn::{ModelKind, SizePreset};
 
@@ -46,25 +46,6 @@ pub struct Args {
     /// with --epochs); it reaches the same weights as an uninterrupted run.
     #[arg(long)]
     resume: bool,
-}
-
-/// The camera model of the store's source log (the radar calibration of its first train
-/// frame), so that the optical-flow loss projects with the intrinsics the flow was computed
-/// in (the simulator scales P2 with its image size). `None` when the source is not readable.
-pub fn store_camera(store: &std::path::Path) -> Option<CameraModel> {
-    let manifest = cmflow_samples::SampleStore::new(store)
-        .read_manifest(cmflow_vod::Split::Train)
-        .ok()?;
-    let first = manifest.samples.first()?;
-    let layout = cmflow_vod::VodLayout::new(&manifest.source);
-    let calib = cmflow_vod::read_calib(&layout.radar_calib(first.frame1)).ok()?;
-    Some(CameraModel {
-        fx: calib.p2[(0, 0)],
-        fy: calib.p2[(1, 1)],
-        cx: calib.p2[(0, 2)],
-        cy: calib.p2[(1, 2)],
-        camera_from_radar: calib.rect_from_sensor().to_row_major(),
-    })
 }
 
 /// A progress bar per epoch and one summary line when it ends (shared by `train` and `demo`).
@@ -138,21 +119,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(path) => super::read_config(path)?,
         None => TrainConfig::default(),
     };
-    let camera_given = match &args.config {
-        Some(path) => std::fs::read_to_string(path)?
-            .lines()
-            .any(|l| l.trim_start().starts_with("[camera]")),
-        None => false,
-    };
-    if !camera_given {
-        match store_camera(&args.store) {
-            Some(camera) => cfg.camera = camera,
-            None => tracing::warn!(
-                "cannot read the camera calibration of the store's source log; the optical-flow loss \
-                 uses View-of-Delft's intrinsics (set [camera] in --config to override)"
-            ),
-        }
-    }
     if let Some(m) = args.model {
         cfg.model = m;
     }

@@ -5,11 +5,10 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
-
 use cmflow_eval::Prediction;
+use cmflow_samples::cloud_xyz;
 use cmflow_samples::{Sample, SampleStore};
-use cmflow_viz::{Arrow, BevPoint, BevView, Canvas, ImagePoint, bev_scatter, flow_color, hstack, overlay_points};
+use cmflow_viz::{CameraView, ImagePoint, LEGEND, PairScene, SceneLook, write_pair_picture};
 use cmflow_vod::{Split, VodLayout, read_calib};
 
 use super::scoring::{self, Method};
@@ -39,47 +38,13 @@ pub struct Args {
     rerun: Option<PathBuf>,
 }
 
-const PANEL_HEIGHT: u32 = 640;
-const PC1: [u8; 3] = [70, 130, 255];
-const PC2: [u8; 3] = [120, 120, 130];
-const TRUE_MOVING: [u8; 3] = [255, 60, 40];
-const FALSE_MOVING: [u8; 3] = [255, 190, 0];
-const MISSED_MOVING: [u8; 3] = [220, 0, 255];
-const TRUE_STATIC: [u8; 3] = [60, 140, 255];
-
-/// A view that holds both clouds, 0.5 m margin, square metres.
-fn view_of(sample: &Sample) -> BevView {
-    let pts = sample.pc1.iter().chain(&sample.pc2);
-    let (mut x1, mut y) = (10.0f64, 5.0f64);
-    for p in pts {
-        x1 = x1.max(f64::from(p[0]));
-        y = y.max(f64::from(p[1]).abs());
-    }
-    let (x0, x1, y) = (-3.0, x1 + 3.0, y + 3.0);
-    BevView {
-        x_range: (x0, x1),
-        y_range: (-y, y),
-        pixels_per_metre: f64::from(PANEL_HEIGHT) / (x1 - x0),
-        grid_metres: 10.0,
-    }
-}
-
-fn dot(x: f32, y: f32, color: [u8; 3], radius: f64) -> BevPoint {
-    BevPoint {
-        x: f64::from(x),
-        y: f64::from(y),
-        color,
-        radius,
-    }
-}
-
 /// Flow beyond the predicted ego motion (the objects' own motion), when the method predicts an
 /// ego transform; the whole flow otherwise.
 fn object_flow(sample: &Sample, prediction: &Prediction) -> Vec<[f32; 3]> {
     let xyz = cmflow_eval::sample_points(sample);
     let rigid = prediction
         .transform
-        .map_or_else(|| vec![[0.0; 3]; xyz.len()], |t| cmflow_eval::rigid_flow(&xyz, &t));
+        .map_or_else(|| vec![[0.0; 3]; xyz.len()], |t| cmflow_eval::rigid_flow_f32(&xyz, &t));
     prediction
         .flow
         .iter()
@@ -88,109 +53,35 @@ fn object_flow(sample: &Sample, prediction: &Prediction) -> Vec<[f32; 3]> {
         .collect()
 }
 
-/// Arrows are drawn this many times longer than the motion, so that 0.1 m shows.
-const ARROW_GAIN: f32 = 5.0;
-/// Object motion below this (m per frame) is drawn as static.
-const MOTION_FLOOR: f32 = 0.05;
-
-/// What a sample's pictures show, worked out once for the PNG panels and the rerun recording.
-struct SceneLook {
-    /// The points seen moving: (pc1 index, own motion, wheel colour).
-    moving: Vec<(usize, [f32; 3], [u8; 3])>,
-    /// Colour of each pc1 point by predicted vs true motion.
-    motion_colours: Vec<[u8; 3]>,
+/// A sample and its prediction as plain slices for `cmflow_viz`.
+struct SceneParts {
+    pc1: Vec<[f32; 3]>,
+    pc2: Vec<[f32; 3]>,
+    object_motion: Vec<[f32; 3]>,
 }
 
-fn scene_look(sample: &Sample, prediction: &Prediction) -> SceneLook {
-    let motion = object_flow(sample, prediction);
-    let max = motion.iter().map(|f| f[0].hypot(f[1])).fold(0.1f32, f32::max);
-    let mut moving = Vec::new();
-    for (i, m) in motion.iter().enumerate() {
-        if m[0].hypot(m[1]) < MOTION_FLOOR {
-            continue;
+impl SceneParts {
+    fn new(sample: &Sample, prediction: &Prediction) -> Self {
+        Self {
+            pc1: cloud_xyz(&sample.pc1),
+            pc2: cloud_xyz(&sample.pc2),
+            object_motion: object_flow(sample, prediction),
         }
-        // Wheel colour of the BEV motion: screen right = −y, screen down = −x.
-        let colour = flow_color(-m[1], -m[0], max);
-        moving.push((i, *m, colour));
     }
-    SceneLook {
-        moving,
-        motion_colours: point_colours(sample, prediction),
-    }
-}
 
-impl SceneLook {
-    /// Colour of each of `n` pc1 points in the flow view: `PC1`, or the wheel colour of a moving
-    /// point.
-    #[cfg(feature = "rerun")]
-    fn flow_colours(&self, n: usize) -> Vec<[u8; 3]> {
-        let mut colours = vec![PC1; n];
-        for (i, _, c) in &self.moving {
-            colours[*i] = *c;
+    fn scene<'a>(&'a self, sample: &'a Sample, prediction: &'a Prediction) -> PairScene<'a> {
+        PairScene {
+            pc1: &self.pc1,
+            pc2: &self.pc2,
+            object_motion: &self.object_motion,
+            pred_static: prediction.pred_static.as_deref(),
+            gt_static: sample.gt_static.as_deref(),
         }
-        colours
     }
-}
-
-fn flow_panel(sample: &Sample, look: &SceneLook, view: &BevView) -> Canvas {
-    let mut points: Vec<BevPoint> = sample.pc2.iter().map(|p| dot(p[0], p[1], PC2, 2.0)).collect();
-    points.extend(sample.pc1.iter().map(|p| dot(p[0], p[1], PC1, 2.0)));
-    // The moving points on top, larger, in their wheel colour (covering their blue dot).
-    points.extend(look.moving.iter().map(|(i, _, c)| {
-        let p = sample.pc1[*i];
-        dot(p[0], p[1], *c, 3.0)
-    }));
-    let arrows: Vec<Arrow> = look
-        .moving
-        .iter()
-        .map(|(i, m, colour)| {
-            let p = sample.pc1[*i];
-            Arrow {
-                from: (f64::from(p[0]), f64::from(p[1])),
-                to: (f64::from(p[0] + ARROW_GAIN * m[0]), f64::from(p[1] + ARROW_GAIN * m[1])),
-                color: *colour,
-            }
-        })
-        .collect();
-    bev_scatter(&points, &arrows, view)
-}
-
-/// Colour of a point by predicted and true motion.
-fn motion_colour(pred_static: bool, gt_static: Option<u8>) -> [u8; 3] {
-    match (pred_static, gt_static) {
-        (false, Some(0)) | (false, None) => TRUE_MOVING,
-        (false, Some(_)) => FALSE_MOVING,
-        (true, Some(0)) => MISSED_MOVING,
-        (true, _) => TRUE_STATIC,
-    }
-}
-
-fn point_colours(sample: &Sample, prediction: &Prediction) -> Vec<[u8; 3]> {
-    (0..sample.pc1.len())
-        .map(|i| {
-            let pred = prediction.pred_static.as_ref().is_none_or(|m| m[i]);
-            motion_colour(pred, sample.gt_static.as_ref().map(|g| g[i]))
-        })
-        .collect()
-}
-
-fn motion_panel(sample: &Sample, colours: &[[u8; 3]], view: &BevView) -> Canvas {
-    let points: Vec<BevPoint> = sample
-        .pc1
-        .iter()
-        .zip(colours)
-        .map(|(p, c)| dot(p[0], p[1], *c, 3.0))
-        .collect();
-    bev_scatter(&points, &[], view)
 }
 
 /// The frame-1 camera image of a sample and its radar points projected on it, coloured by
 /// motion; `None` when the log has no image.
-struct CameraView {
-    image_path: PathBuf,
-    points: Vec<ImagePoint>,
-}
-
 fn camera_view(source: &Path, sample: &Sample, colours: &[[u8; 3]]) -> anyhow::Result<Option<CameraView>> {
     let layout = VodLayout::new(source);
     let image_path = layout.image(sample.info.frame1);
@@ -214,46 +105,15 @@ fn camera_view(source: &Path, sample: &Sample, colours: &[[u8; 3]]) -> anyhow::R
     Ok(Some(CameraView { image_path, points }))
 }
 
-fn camera_panel(camera: &CameraView) -> anyhow::Result<Canvas> {
-    let img = image::open(&camera.image_path)
-        .with_context(|| format!("{}: cannot decode the camera image", camera.image_path.display()))?
-        .to_rgb8();
-    let radius = f64::from(img.width()) / 300.0;
-    Ok(overlay_points(
-        img.width(),
-        img.height(),
-        img.as_raw(),
-        &camera.points,
-        radius,
-    )?)
-}
-
 /// Writes the picture of one sample.
 pub fn sample_picture(source: &Path, sample: &Sample, prediction: &Prediction, path: &Path) -> anyhow::Result<()> {
-    let look = scene_look(sample, prediction);
+    let parts = SceneParts::new(sample, prediction);
+    let scene = parts.scene(sample, prediction);
+    let look = SceneLook::of(&scene);
     let camera = camera_view(source, sample, &look.motion_colours)?;
-    write_picture(sample, &look, camera.as_ref(), path)
-}
-
-fn write_picture(sample: &Sample, look: &SceneLook, camera: Option<&CameraView>, path: &Path) -> anyhow::Result<()> {
-    let view = view_of(sample);
-    let mut panels = vec![
-        flow_panel(sample, look, &view),
-        motion_panel(sample, &look.motion_colours, &view),
-    ];
-    if let Some(camera) = camera {
-        panels.push(camera_panel(camera)?);
-    }
-    hstack(&panels, PANEL_HEIGHT, [0, 0, 0]).write_png(path)?;
+    write_pair_picture(&scene, &look, camera.as_ref(), path)?;
     Ok(())
 }
-
-/// What the colours mean (for reports and the README).
-pub const LEGEND: &str = "Left: bird's-eye view (forward up, grid 10 m), pc2 grey, pc1 blue where the predicted flow is \
-                          the ego motion; points the model sees moving are coloured by the direction of their own \
-                          motion (flow minus the predicted ego motion; flow colour wheel) with arrows ×5. Middle: \
-                          motion segmentation — red moving (correct), yellow predicted moving but static, magenta \
-                          missed moving, blue static. Right: the same colours on the camera image.";
 
 /// Where the pictures of a run go.
 enum Target<'a> {
@@ -306,24 +166,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(|path| cmflow_viz::Recording::create(path, "cmflow"))
         .transpose()?;
     for (s, p) in samples.iter().zip(&scored.predictions) {
-        let look = scene_look(s, p);
+        let parts = SceneParts::new(s, p);
+        let scene = parts.scene(s, p);
+        let look = SceneLook::of(&scene);
         let camera = camera_view(&source, s, &look.motion_colours)?;
         if let Some(target) = &target {
-            write_picture(s, &look, camera.as_ref(), &target.picture_of(s))?;
+            write_pair_picture(&scene, &look, camera.as_ref(), &target.picture_of(s))?;
         }
         #[cfg(feature = "rerun")]
         if let Some(recording) = &recording {
-            let xyz = |cloud: &[[f32; 5]]| -> Vec<[f32; 3]> { cloud.iter().map(|p| [p[0], p[1], p[2]]).collect() };
-            let clouds = [xyz(&s.pc1), xyz(&s.pc2)];
             let flow_colours = look.flow_colours(s.pc1.len());
-            recording.log_scene(&rerun_scene(s, &clouds, &flow_colours, p, &look, camera.as_ref()))?;
+            recording.log_scene(&rerun_scene(s, &parts, &flow_colours, p, &look, camera.as_ref()))?;
         }
     }
-    let trajectories = scoring::clip_trajectories(&samples, &scored.predictions)?;
+    let trajectories = cmflow_eval::clip_trajectories(&samples, &scored.predictions)?;
     if let Some(Target::Folder(dir)) = &target {
         for t in &trajectories {
             let path = dir.join(format!("trajectory_{}.png", t.clip.replace('/', "_")));
-            scoring::plot_trajectory(
+            cmflow_viz::trajectory_plot(
                 &path,
                 &t.clip,
                 &[("recorded", &t.recorded), ("predicted", &t.predicted)],
@@ -366,7 +226,7 @@ fn positions(poses: &[[f64; 16]]) -> Vec<[f32; 3]> {
 #[cfg(feature = "rerun")]
 fn rerun_scene<'a>(
     sample: &'a Sample,
-    clouds: &'a [Vec<[f32; 3]>; 2],
+    parts: &'a SceneParts,
     flow_colours: &'a [[u8; 3]],
     prediction: &'a Prediction,
     look: &'a SceneLook,
@@ -375,8 +235,8 @@ fn rerun_scene<'a>(
     cmflow_viz::RadarScene {
         frame: i64::from(sample.info.frame1),
         title: &sample.info.id,
-        pc1: &clouds[0],
-        pc2: &clouds[1],
+        pc1: &parts.pc1,
+        pc2: &parts.pc2,
         flow: &prediction.flow,
         flow_colours,
         motion_arrows: &look.moving,

@@ -65,6 +65,27 @@ impl Default for CameraModel {
     }
 }
 
+impl CameraModel {
+    /// The camera model of a store's source log (the radar calibration of its first train
+    /// frame), so that the optical-flow loss projects with the intrinsics the flow was computed
+    /// in (the simulator scales P2 with its image size). `None` when the source is not readable.
+    pub fn of_store(store: &std::path::Path) -> Option<Self> {
+        let manifest = cmflow_samples::SampleStore::new(store)
+            .read_manifest(cmflow_vod::Split::Train)
+            .ok()?;
+        let first = manifest.samples.first()?;
+        let layout = cmflow_vod::VodLayout::new(&manifest.source);
+        let calib = cmflow_vod::read_calib(&layout.radar_calib(first.frame1)).ok()?;
+        Some(Self {
+            fx: calib.p2[(0, 0)],
+            fy: calib.p2[(1, 1)],
+            cx: calib.p2[(0, 2)],
+            cy: calib.p2[(1, 2)],
+            camera_from_radar: calib.rect_from_sensor().to_row_major(),
+        })
+    }
+}
+
 /// L_opt's tensors.
 #[derive(Clone, Debug)]
 pub struct OpticalTargets {

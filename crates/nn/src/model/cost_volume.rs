@@ -8,26 +8,12 @@
 
 use burn::nn::Linear;
 use burn::prelude::*;
-use burn::tensor::activation::relu;
 
-use super::encoder::{PointInput, linear};
 use super::init::Init;
+use super::layers::{PointInput, leaky_relu, linear};
 use crate::kernels::Act;
 
 const SLOPE: f32 = 0.1;
-
-/// LeakyReLU. With autodiff it is `relu(x) + slope·(x − relu(x))`: bit-identical to burn's
-/// `max(x, slope·x)` (for x ≥ 0 the second term is exactly 0, for x < 0 the first), built from a
-/// ReLU because the backward of burn-flex's `mask_where` (behind `leaky_relu`) is a slow scalar
-/// loop; without autodiff burn's own op is the cheaper one.
-pub fn leaky_relu(x: Tensor<2>, slope: f32) -> Tensor<2> {
-    if x.device().is_autodiff() {
-        let r = relu(x.clone());
-        r.clone() + (x - r) * slope
-    } else {
-        burn::tensor::activation::leaky_relu(x, f64::from(slope))
-    }
-}
 
 /// 3 → hidden… → C, each a 1×1 conv with bias followed by ReLU (the last one included).
 #[derive(Module, Debug)]

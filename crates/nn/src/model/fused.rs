@@ -19,7 +19,7 @@ use std::sync::Arc;
 use burn::prelude::*;
 use burn::tensor::DType;
 
-use super::encoder::Grouping;
+use super::grouping::Grouping;
 use crate::kernels::{self, Act, BnFrame, RowWeights};
 
 type Ad = Autodiff<Flex>;

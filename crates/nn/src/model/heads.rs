@@ -4,8 +4,8 @@ use burn::nn::Linear;
 use burn::prelude::*;
 use burn::tensor::activation::{sigmoid, tanh};
 
-use super::encoder::{ConvBnRelu, PointInput};
 use super::init::Init;
+use super::layers::{ConvBnRelu, PointInput};
 
 /// `mlp` blocks of 1×1 conv (no bias) + BN + ReLU, then a 1×1 conv (no bias) to `c_out`.
 #[derive(Module, Debug)]

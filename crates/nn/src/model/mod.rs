@@ -2,10 +2,12 @@
 
 pub mod cost_volume;
 pub mod encoder;
-pub mod fused;
+pub(crate) mod fused;
+pub mod grouping;
 pub mod heads;
 pub mod init;
 pub mod kabsch;
+pub mod layers;
 
 use burn::prelude::*;
 use burn::tensor::activation::sigmoid;
@@ -232,9 +234,9 @@ pub fn trainable_params<M: Module>(module: &M) -> usize {
 #[derive(Clone, Debug)]
 pub struct NeighborTensors {
     /// Per encoder scale: the ball-query grouping of pc1 in pc1.
-    pub ball1: Vec<encoder::Grouping>,
+    pub ball1: Vec<grouping::Grouping>,
     /// Per encoder scale: the ball-query grouping of pc2 in pc2.
-    pub ball2: Vec<encoder::Grouping>,
+    pub ball2: Vec<grouping::Grouping>,
     pub knn12: Tensor<1, Int>,
     pub knn11: Tensor<1, Int>,
 }
@@ -268,13 +270,13 @@ impl NeighborTensors {
                 .ball1
                 .iter()
                 .zip(ks)
-                .map(|(v, &k)| encoder::Grouping::new(v, k, device))
+                .map(|(v, &k)| grouping::Grouping::new(v, k, device))
                 .collect(),
             ball2: nb
                 .ball2
                 .iter()
                 .zip(ks)
-                .map(|(v, &k)| encoder::Grouping::new(v, k, device))
+                .map(|(v, &k)| grouping::Grouping::new(v, k, device))
                 .collect(),
             knn12: t(&nb.knn12, k_cost),
             knn11: t(&nb.knn11, k_cost),
@@ -336,13 +338,13 @@ pub struct ForwardOptions {
 
 impl Network {
     /// The backbone up to `E` (SPEC §2.2 steps 1–6). Returns `(E = [P | g], next hidden)` with
-    /// the global feature g kept per cloud (see [`encoder::PointInput`]).
+    /// the global feature g kept per cloud (see [`layers::PointInput`]).
     fn backbone(
         &self,
         cfg: &ModelConfig,
         x: &PairInput,
         opts: &ForwardOptions,
-    ) -> (encoder::PointInput, Option<Tensor<2>>) {
+    ) -> (layers::PointInput, Option<Tensor<2>>) {
         let [b, n, _] = x.pos1.dims();
         let [_, m, _] = x.pos2.dims();
         let c_in = cfg.in_features;
@@ -357,11 +359,11 @@ impl Network {
         let g1 = global_max(l1.clone(), b, n); // [B, L]
         let g2 = global_max(l2.clone(), b, m); // [B, L]
         // F = [local | global]: the global half stays per cloud.
-        let f1 = encoder::PointInput {
+        let f1 = layers::PointInput {
             local: l1.clone(),
             global: Some((g1.clone(), l)),
         }; // [B·N, 2L]
-        let f2 = encoder::PointInput {
+        let f2 = layers::PointInput {
             local: l2,
             global: Some((g2, l)),
         }; // [B·M, 2L]
@@ -376,7 +378,7 @@ impl Network {
             opts.direct,
         ); // [B·N, C_cost]
         // E0 = [ft1 | F1 | cost] with F1's global half at column c_in + L.
-        let e0 = encoder::PointInput {
+        let e0 = layers::PointInput {
             local: Tensor::cat(vec![ft1, l1, cost], 1),
             global: Some((g1, c_in + l)),
         }; // [B·N, 3 + 2L + C_cost]
@@ -395,7 +397,7 @@ impl Network {
             None => (g, None),
         };
         (
-            encoder::PointInput {
+            layers::PointInput {
                 local: p,
                 global: Some((g, pc)),
             },

@@ -144,12 +144,15 @@ fn factorised_set_conv_scale_equals_direct() {
     let scale = encoder::SetConvScale::new(&mut init, 1027, &[64, 32], &[16]);
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let n = 30;
-    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n).iter().map(|p| [p[0], p[1], p[2]]).collect();
+    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n)
+        .iter()
+        .map(cmflow_samples::point_xyz)
+        .collect();
     let feat: Vec<f32> = (0..n * 1027).map(|_| rng.random_range(-1.0..1.0)).collect();
     let idx = crate::neighbors::ball_query(&pts, 8.0, 8);
     let xyz = crate::batch::tensor3(&[pts], &dev).reshape([n, 3]);
     let f = Tensor::<2>::from_data(TensorData::new(feat, [n, 1027]), &dev);
-    let g = encoder::Grouping::new(&idx, 8, &dev);
+    let g = grouping::Grouping::new(&idx, 8, &dev);
     assert!(g.pairs() < n * 8, "the test should have padded repeats");
     let xf = Tensor::cat(vec![xyz.clone(), f.clone()], 1);
     let a = values(scale.forward(xyz.clone(), xf, &g));
@@ -243,12 +246,12 @@ fn gru_cell_follows_pytorch_equations() {
 fn custom_batch_norm_matches_burn() {
     let ad = Device::flex().autodiff();
     let mut init = init::Init::new(4, &ad);
-    let layer = encoder::ConvBnRelu::new(&mut init, 7, 5);
+    let layer = layers::ConvBnRelu::new(&mut init, 7, 5);
     let x = (normal::<2>(101, [300, 7], &ad) * 3.0 + 2.0).require_grad();
     // The pre-activations, from an identical layer (this one's running statistics must see
     // exactly one update).
     let pre = {
-        let twin = encoder::ConvBnRelu::new(&mut init::Init::new(4, &ad), 7, 5);
+        let twin = layers::ConvBnRelu::new(&mut init::Init::new(4, &ad), 7, 5);
         values(twin.bn.forward(twin.linear.forward(x.clone())))
     };
     let r = vanish_near_kink(normal::<2>(102, [300, 5], &ad), &pre, 1e-3);
@@ -264,7 +267,7 @@ fn custom_batch_norm_matches_burn() {
     // variance after two identical updates is v·0.81 + s·0.19 either way; compare with a fresh
     // layer updated by burn twice.
     let mut init2 = init::Init::new(4, &ad);
-    let twice = encoder::ConvBnRelu::new(&mut init2, 7, 5);
+    let twice = layers::ConvBnRelu::new(&mut init2, 7, 5);
     let _ = twice.bn.forward(twice.linear.forward(x.clone()));
     let _ = twice.bn.forward(twice.linear.forward(x.clone()));
     let v = |bn: &burn::nn::BatchNorm| {
@@ -296,7 +299,10 @@ fn slot_major_set_conv_equals_query_major_reference() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let n = 40;
         let k = 6;
-        let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n).iter().map(|p| [p[0], p[1], p[2]]).collect();
+        let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n)
+            .iter()
+            .map(cmflow_samples::point_xyz)
+            .collect();
         let feat: Vec<f32> = (0..n * 5).map(|_| rng.random_range(-1.0..1.0)).collect();
         let qm = crate::neighbors::ball_query(&pts, 6.0, k);
         let xyz = crate::batch::tensor3(&[pts], &dev).reshape([n, 3]);
@@ -305,13 +311,13 @@ fn slot_major_set_conv_equals_query_major_reference() {
             TensorData::new(qm.iter().map(|&i| i as i64).collect::<Vec<_>>(), [n * k]),
             &dev,
         );
-        let grouping = encoder::Grouping::new(&qm, k, &dev);
+        let grouping = grouping::Grouping::new(&qm, k, &dev);
         assert!(grouping.pairs() < n * k, "the test should have padded repeats");
         let reference = {
             let off = (xyz.clone().select(0, idx_qm.clone()).reshape([n, k, 3]) - xyz.clone().reshape([n, 1, 3]))
                 .reshape([n * k, 3]);
             let g = Tensor::cat(vec![off, f.clone().select(0, idx_qm)], 1);
-            let block = |l: &encoder::ConvBnRelu, h: Tensor<2>| relu(l.bn.forward(l.linear.forward(h)));
+            let block = |l: &layers::ConvBnRelu, h: Tensor<2>| relu(l.bn.forward(l.linear.forward(h)));
             let mut h = block(&scale.first, g);
             for l in &scale.mlp {
                 h = block(l, h);
@@ -340,7 +346,7 @@ fn leaky_relu_is_exact() {
         &dev,
     );
     let ad = Device::flex().autodiff();
-    let ours = values(cost_volume::leaky_relu(Tensor::from_data(x.to_data(), &ad), 0.1));
+    let ours = values(layers::leaky_relu(Tensor::from_data(x.to_data(), &ad), 0.1));
     let theirs = values(burn::tensor::activation::leaky_relu(x, 0.1));
     assert_eq!(ours, theirs);
 }
@@ -387,9 +393,12 @@ fn deduplicated_training_gradients_equal_direct() {
     let scale = encoder::SetConvScale::new(&mut init, 4, &[16, 8], &[8]);
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let (n, k) = (50, 8);
-    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n).iter().map(|p| [p[0], p[1], p[2]]).collect();
+    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n)
+        .iter()
+        .map(cmflow_samples::point_xyz)
+        .collect();
     let feat: Vec<f32> = (0..n * 4).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let g = encoder::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, &dev);
+    let g = grouping::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, &dev);
     assert!(g.pairs() < n * k);
     let xyz = crate::batch::tensor3(&[pts], &dev).reshape([n, 3]);
     let f = Tensor::<2>::from_data(TensorData::new(feat, [n, 4]), &dev).require_grad();
@@ -411,10 +420,10 @@ fn max_over_slots_matches_max_dim() {
         let dev = Device::flex();
         let x = normal::<2>(104, [k * r, c], &dev);
         let expect = values(x.clone().reshape([k, r * c]).max_dim(0).reshape([r, c]));
-        assert_eq!(values(encoder::max_slots(x.clone(), k, r)), expect, "k = {k}");
+        assert_eq!(values(grouping::max_slots(x.clone(), k, r)), expect, "k = {k}");
         let ad = Device::flex().autodiff();
         let xa = Tensor::<2>::from_data(x.into_data(), &ad);
-        assert_eq!(values(encoder::max_slots(xa, k, r)), expect, "k = {k}, autodiff");
+        assert_eq!(values(grouping::max_slots(xa, k, r)), expect, "k = {k}, autodiff");
     }
 }
 
@@ -423,7 +432,7 @@ fn split_global_columns_multiply_like_dense_rows() {
     let dev = Device::flex();
     let (b, r) = (3, 5);
     for (cl, g, at) in [(4usize, 2usize, 0usize), (4, 2, 1), (4, 2, 4), (0, 3, 0)] {
-        let x = encoder::PointInput {
+        let x = layers::PointInput {
             local: normal::<2>(105, [b * r, cl], &dev),
             global: Some((normal::<2>(106, [b, g], &dev), at)),
         };
@@ -445,13 +454,13 @@ fn fused_batch_norm_equals_composed_with_row_weights() {
     // de-duplicated rows: output, statistics and the gradients of input, γ and β.
     let ad = Device::flex().autodiff();
     let mut init = init::Init::new(9, &ad);
-    let layer = encoder::ConvBnRelu::new(&mut init, 6, 700); // rows span more than one block
+    let layer = layers::ConvBnRelu::new(&mut init, 6, 700); // rows span more than one block
     let (u, c) = (1100, 700);
     let host: Vec<f32> = (0..u).map(|i| 1.0 + (i % 4) as f32).collect();
     let total = host.iter().sum::<f32>() as usize;
     let weight = Tensor::<2>::from_data(TensorData::new(host.clone(), [1, u]), &ad);
     let host: std::sync::Arc<[f32]> = host.into();
-    let rows = encoder::Rows {
+    let rows = layers::Rows {
         weight: &weight,
         host: &host,
         total,
@@ -477,7 +486,7 @@ fn fused_batch_norm_equals_composed_with_row_weights() {
             then_relu,
         )
         .expect("flex autodiff takes the fused path");
-        let (y, mean, var) = encoder::bn_train_composed(bn, x.clone(), Some(rows), then_relu);
+        let (y, mean, var) = layers::bn_train_composed(bn, x.clone(), Some(rows), then_relu);
         let ga = (fused.y.clone() * r.clone()).sum().backward();
         let gb = (y.clone() * r.clone()).sum().backward();
         assert!(rel_diff(&values(fused.y), &values(y)) < 1e-5);
@@ -523,8 +532,11 @@ fn fused_inference_kernels_equal_burn_ops() {
     let dev = Device::flex();
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     let (n, k, c) = (120, 8, 33);
-    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n).iter().map(|p| [p[0], p[1], p[2]]).collect();
-    let g = encoder::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, &dev);
+    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n)
+        .iter()
+        .map(cmflow_samples::point_xyz)
+        .collect();
+    let g = grouping::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, &dev);
     assert!(g.pairs() < n * k, "the ball query should pad some lists");
     let p = normal::<2>(110, [n, c], &dev);
     let q = normal::<2>(111, [n, c], &dev);
@@ -535,7 +547,7 @@ fn fused_inference_kernels_equal_burn_ops() {
         let burn_ops = act(p.clone().select(0, g.rows_j.clone()) - q.clone().select(0, g.rows_i.clone()));
         assert_eq!(values(fused.clone()), values(burn_ops));
         let fused_max = fused::gather_max_flex(&fused, &g, n, then_relu).expect("plain flex");
-        let burn_max = act(encoder::max_slots(fused.clone().select(0, g.pad.clone()), k, n));
+        let burn_max = act(grouping::max_slots(fused.clone().select(0, g.pad.clone()), k, n));
         assert_eq!(values(fused_max), values(burn_max));
         let kind = if then_relu {
             crate::kernels::Act::Relu

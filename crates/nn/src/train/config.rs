@@ -1,0 +1,149 @@
+//! The configuration of a training run (`config.json` beside its checkpoint).
+
+use burn::prelude::*;
+use cmflow_supervision::Compat;
+use serde::{Deserialize, Serialize};
+
+use crate::error::NnError;
+use crate::loss::{CameraModel, LossWeights, Supervision};
+use crate::model::{ModelConfig, ModelKind, SizePreset};
+
+/// Which device trains.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DeviceChoice {
+    #[default]
+    Cpu,
+    /// burn's wgpu backend (needs the `gpu` feature).
+    Gpu,
+}
+
+impl DeviceChoice {
+    /// The plain (inference) device.
+    pub fn device(self) -> Result<Device, NnError> {
+        match self {
+            DeviceChoice::Cpu => Ok(Device::flex()),
+            #[cfg(feature = "gpu")]
+            DeviceChoice::Gpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
+            #[cfg(not(feature = "gpu"))]
+            DeviceChoice::Gpu => Err(NnError::Config(
+                "this binary was built without the `gpu` feature (rebuild with `cargo build --release --features gpu`)"
+                    .into(),
+            )),
+        }
+    }
+}
+
+/// Everything a training run depends on; written to `config.json` beside the checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TrainConfig {
+    pub model: ModelKind,
+    pub size: SizePreset,
+    pub supervision: Supervision,
+    pub compat: Compat,
+    pub epochs: usize,
+    pub batch_size: usize,
+    pub val_batch_size: usize,
+    /// Points per cloud after resampling (train and validation).
+    pub points: usize,
+    pub lr: f64,
+    pub lr_decay: f64,
+    pub weight_decay: f32,
+    pub seed: u64,
+    /// Use at most this many training samples (the first ones of the manifest).
+    pub max_train_samples: Option<usize>,
+    /// Train on this fraction (0, 1] of the train split's clips: whole clips, in an order
+    /// shuffled with `seed`, the first ⌈F · clips⌉ of it, so for one seed the subsets are
+    /// nested (25 % ⊂ 50 % ⊂ 100 %). All clips when None.
+    pub train_fraction: Option<f64>,
+    /// Validate on a fixed seeded subset of this many val samples (all when None).
+    pub max_val_samples: Option<usize>,
+    /// CMFlow(T) mini-clip length (SPEC §2.5).
+    pub clip_len: usize,
+    pub loss_weights: LossWeights,
+    /// The camera model of L_opt. `None` (the default; `[camera]` absent from a config file):
+    /// the store's own, from its source log's calibration ([`CameraModel::of_store`]), or
+    /// View-of-Delft's when that is not readable (a warning says so).
+    pub camera: Option<CameraModel>,
+    /// Train the unfactorised (direct) formulation (same function; for comparisons).
+    pub direct: bool,
+    pub device: DeviceChoice,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            model: ModelKind::Cmflow,
+            size: SizePreset::Paper,
+            supervision: Supervision::ALL,
+            compat: Compat::Fixed,
+            epochs: 60,
+            batch_size: 16,
+            val_batch_size: 8,
+            points: 256,
+            lr: 1e-3,
+            lr_decay: 0.9,
+            weight_decay: 1e-4,
+            seed: 1234,
+            max_train_samples: None,
+            train_fraction: None,
+            max_val_samples: None,
+            clip_len: 5,
+            loss_weights: LossWeights::default(),
+            camera: None,
+            direct: false,
+            device: DeviceChoice::Cpu,
+        }
+    }
+}
+
+impl TrainConfig {
+    pub fn model_config(&self) -> ModelConfig {
+        let mut m = ModelConfig::new(self.model, self.size);
+        m.raflow_official_centroid = self.compat == Compat::Official;
+        m
+    }
+
+    pub(super) fn validate(&self) -> Result<(), NnError> {
+        if self.batch_size == 0 || self.val_batch_size == 0 || self.points == 0 || self.clip_len == 0 {
+            return Err(NnError::Config("batch sizes, points and clip_len must be ≥ 1".into()));
+        }
+        if let Some(f) = self.train_fraction
+            && !(f > 0.0 && f <= 1.0)
+        {
+            return Err(NnError::Config(format!("train_fraction must lie in (0, 1], got {f}")));
+        }
+        if self.model == ModelKind::Raflow && self.supervision != Supervision::NONE {
+            return Err(NnError::Config(format!(
+                "RaFlow trains self-supervised only (supervision none, got {})",
+                self.supervision
+            )));
+        }
+        Ok(())
+    }
+
+    /// The config a run on `store` records and uses: `camera` filled in by
+    /// [`Self::camera_for`], so that `config.json` says which camera L_opt projected with.
+    pub fn resolved(&self, store: &std::path::Path) -> TrainConfig {
+        TrainConfig {
+            camera: Some(self.camera_for(store)),
+            ..self.clone()
+        }
+    }
+
+    /// The camera model training uses with `store` (see [`Self::camera`]).
+    pub fn camera_for(&self, store: &std::path::Path) -> CameraModel {
+        if let Some(camera) = &self.camera {
+            return camera.clone();
+        }
+        CameraModel::of_store(store).unwrap_or_else(|| {
+            tracing::warn!(
+                "cannot read the camera calibration of {}'s source log; the optical-flow loss uses \
+                 View-of-Delft's intrinsics (set [camera] in the config to override)",
+                store.display()
+            );
+            CameraModel::default()
+        })
+    }
+}

@@ -1,0 +1,124 @@
+//! What a run records per epoch: `metrics.jsonl` (read back by [`read_metrics_log`]),
+//! `metrics.csv`, the progress events and the final report.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::checkpoint;
+use crate::error::NnError;
+use crate::loss::LossValues;
+use crate::metrics::ValidationMetrics;
+
+/// The per-epoch log of a run folder (`RUN/metrics.jsonl`), as [`train`] writes it.
+pub fn read_metrics_log(run: &Path) -> Result<Vec<EpochLog>, NnError> {
+    checkpoint::read_jsonl(&run.join(METRICS_LOG))
+}
+
+/// The per-epoch log's file name inside a run folder.
+pub const METRICS_LOG: &str = "metrics.jsonl";
+
+/// One epoch of the metrics log (`metrics.jsonl`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochLog {
+    pub epoch: usize,
+    pub lr: f64,
+    pub steps: usize,
+    /// Mean of the per-step loss values.
+    pub train: LossValues,
+    pub val: Option<ValidationMetrics>,
+    pub best: bool,
+    pub seconds: f64,
+}
+
+/// Progress events for a progress bar.
+#[derive(Clone, Debug)]
+pub enum TrainProgress {
+    EpochStart {
+        epoch: usize,
+        steps: usize,
+    },
+    Step {
+        epoch: usize,
+        step: usize,
+        loss: LossValues,
+    },
+    EpochEnd(EpochLog),
+}
+
+/// What a run produced.
+#[derive(Clone, Debug)]
+pub struct TrainReport {
+    pub epochs: Vec<EpochLog>,
+    pub best_epoch: Option<usize>,
+    pub best_val_rne: Option<f64>,
+    /// `best.safetensors` (or the last epoch's weights when there is no validation split).
+    pub checkpoint: PathBuf,
+}
+
+/// The header of `metrics.csv`.
+pub const METRICS_CSV_HEADER: &str = "epoch,lr,seconds,steps,loss_total,loss_chamfer,loss_smooth,loss_radial,\
+loss_ego,loss_seg,loss_opt,loss_mot,val_epe,val_acc_s,val_acc_r,val_rne,best";
+
+/// `metrics.csv`: one row per epoch; empty cells where a loss term is unused or there is no
+/// validation split.
+pub fn metrics_csv(logs: &[EpochLog]) -> String {
+    let opt = |v: Option<f32>| v.map_or_else(String::new, |v| v.to_string());
+    let mut text = String::from(METRICS_CSV_HEADER);
+    text.push('\n');
+    for l in logs {
+        let t = &l.train;
+        let val = l.val.map_or_else(
+            || ",,,".to_string(),
+            |v| format!("{},{},{},{}", v.epe, v.acc_s, v.acc_r, v.rne),
+        );
+        text.push_str(&format!(
+            "{},{},{:.3},{},{},{},{},{},{},{},{},{},{},{}\n",
+            l.epoch,
+            l.lr,
+            l.seconds,
+            l.steps,
+            t.total,
+            t.chamfer,
+            t.smooth,
+            t.radial,
+            opt(t.ego),
+            opt(t.seg),
+            opt(t.opt),
+            opt(t.mot),
+            val,
+            l.best
+        ));
+    }
+    text
+}
+
+pub(super) fn accumulate(sum: &mut LossValues, v: &LossValues) {
+    let add = |a: &mut Option<f32>, b: Option<f32>| {
+        if let Some(b) = b {
+            *a = Some(a.unwrap_or(0.0) + b);
+        }
+    };
+    sum.total += v.total;
+    sum.chamfer += v.chamfer;
+    sum.smooth += v.smooth;
+    sum.radial += v.radial;
+    add(&mut sum.ego, v.ego);
+    add(&mut sum.seg, v.seg);
+    add(&mut sum.opt, v.opt);
+    add(&mut sum.mot, v.mot);
+}
+
+pub(super) fn scale(sum: &LossValues, n: usize) -> LossValues {
+    let k = 1.0 / n.max(1) as f32;
+    LossValues {
+        total: sum.total * k,
+        chamfer: sum.chamfer * k,
+        smooth: sum.smooth * k,
+        radial: sum.radial * k,
+        ego: sum.ego.map(|v| v * k),
+        seg: sum.seg.map(|v| v * k),
+        opt: sum.opt.map(|v| v * k),
+        mot: sum.mot.map(|v| v * k),
+    }
+}
