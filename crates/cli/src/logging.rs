@@ -9,11 +9,14 @@ use tracing_subscriber::EnvFilter;
 
 static ACTIVE_BAR: Mutex<Option<ProgressBar>> = Mutex::new(None);
 
-/// Installs the subscriber: `RUST_LOG` wins, else `info` for cmflow's crates.
+/// Installs the subscriber: `RUST_LOG` wins, else `info` for cmflow's crates. Colours only
+/// when stderr is a terminal, so a redirected log is plain text (progress bars hide themselves
+/// there too: indicatif draws only to a terminal).
 pub fn init() {
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("warn,cmflow=info"));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
         .without_time()
         .with_writer(|| BarAwareStderr)

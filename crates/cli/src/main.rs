@@ -40,6 +40,8 @@ enum Command {
     Infer(commands::infer::Args),
     /// Pictures of a model's predictions: bird's-eye flow, motion vs truth, points on the image.
     Viz(commands::viz::Args),
+    /// Run a study plan (configs × seeds), resumably; report means with 95 % intervals.
+    Study(commands::study::Args),
     /// Time the network: inference per pair and one training step, factorised vs direct.
     Bench(commands::bench::Args),
     /// Track 3D detections of one sequence (AB3DMOT-class tracker); KITTI tracking output.
@@ -66,6 +68,7 @@ fn main() -> std::process::ExitCode {
         Command::Baseline(args) => commands::baseline::run(args),
         Command::Infer(args) => commands::infer::run(args),
         Command::Viz(args) => commands::viz::run(args),
+        Command::Study(args) => commands::study::run(args),
         Command::Bench(args) => commands::bench::run(args),
         Command::Track(args) => commands::track::run(args),
         Command::Optflow(args) => commands::optflow::run(args),

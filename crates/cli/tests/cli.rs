@@ -146,6 +146,16 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
         String::from_utf8_lossy(&first.stderr)
     );
     assert!(stdout.contains("Pseudo-label quality"), "{stdout}");
+    // A redirected log is plain text, and each model's epoch is one line.
+    let stderr = String::from_utf8_lossy(&first.stderr);
+    assert!(
+        !stderr.contains('\x1b') && !stdout.contains('\x1b'),
+        "ANSI codes in a redirected log:\n{stderr}"
+    );
+    for model in ["CMFlow (o,l,c) epoch   0", "RaFlow epoch   0"] {
+        assert_eq!(stdout.matches(model).count(), 1, "{model}:\n{stdout}");
+    }
+    assert!(!stderr.contains("epoch done"), "{stderr}");
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(
         report.contains("## Test split results") && report.contains("## Sample store"),

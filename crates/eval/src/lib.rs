@@ -18,6 +18,7 @@ pub mod prediction;
 pub mod report;
 pub mod resolution;
 pub mod segmentation;
+pub mod stats;
 pub mod summary;
 pub mod trajectory;
 
@@ -32,5 +33,6 @@ pub use prediction::rigid_flow_f32;
 pub use report::{markdown_table, parse_markdown_table, write_json, write_per_frame_csv};
 pub use resolution::{LIDAR_RES, RADAR_RES, Resolution, cartesian_resolution, resolution_ratio};
 pub use segmentation::{Confusion, SegMetrics, seg_metrics};
+pub use stats::{SeedStats, Verdict, paired_difference, t_quantile_975, verdict};
 pub use summary::{Summary, SummaryCounts};
 pub use trajectory::{ClipTrajectory, clip_trajectories, trajectory_table};

@@ -77,14 +77,7 @@ mod tests {
     }
 
     fn sample(clip: &str, frame1: u32) -> Sample {
-        let info = SampleInfo {
-            id: format!("{clip}/{frame1}"),
-            clip: clip.into(),
-            frame1,
-            frame2: frame1 + 1,
-            dt: 0.1,
-            pose_filled: false,
-        };
+        let info = SampleInfo::new(clip, frame1, frame1 + 1, 0.1);
         Sample::new(info, vec![[1.0; 5]], vec![[1.0; 5]], forward(1.0))
     }
 

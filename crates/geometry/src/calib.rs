@@ -40,6 +40,20 @@ pub struct Calibration {
 }
 
 impl Calibration {
+    /// A pinhole camera at the sensor's origin looking along its x axis (sensor x forward,
+    /// y left, z up; camera x right, y down, z forward), focal length `focal` pixels, principal
+    /// point `(cx, cy)`, no rectification.
+    pub fn forward_pinhole(focal: f64, cx: f64, cy: f64) -> Self {
+        let camera_from_sensor = Mat3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0);
+        Self {
+            p2: Matrix3x4::new(focal, 0.0, cx, 0.0, 0.0, focal, cy, 0.0, 0.0, 0.0, 1.0, 0.0),
+            r0_rect: Mat3::identity(),
+            // A rotation: always invertible.
+            camera_from_sensor: Transform3::from_parts(camera_from_sensor, Vec3::zeros())
+                .unwrap_or_else(|_| Transform3::identity()),
+        }
+    }
+
     /// Sensor → rectified camera (the frame of KITTI/VoD labels).
     pub fn rect_from_sensor(&self) -> Transform3 {
         let r0 = Transform3::from_parts(self.r0_rect, Vec3::zeros()).unwrap_or_else(|_| Transform3::identity());

@@ -3,7 +3,7 @@
 use cmflow_geometry::{Transform3, Vec3};
 use cmflow_supervision::camera::camera_cue;
 use cmflow_supervision::{BoxFlow, BoxFlowStats, Compat, FrameBoxes, box_flow, doppler_check, ground_truth};
-use cmflow_vod::{FlowField, frame_name};
+use cmflow_vod::FlowField;
 
 use crate::frame::{LabelledBoxes, RadarFrame};
 use crate::{PrepareConfig, Sample, SampleInfo};
@@ -32,12 +32,8 @@ pub fn build_sample(
         .map(|p| Vec3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2])))
         .collect();
     let info = SampleInfo {
-        id: format!("{clip}/{}_{}", frame_name(f1.frame), frame_name(f2.frame)),
-        clip: clip.to_owned(),
-        frame1: f1.frame,
-        frame2: f2.frame,
-        dt,
         pose_filled: f1.pose_filled || f2.pose_filled,
+        ..SampleInfo::new(clip, f1.frame, f2.frame, dt)
     };
     let mut sample = Sample::new(
         info,

@@ -53,6 +53,23 @@ impl PairPlace {
 }
 
 impl SampleInfo {
+    /// The info of the pair `frame1 → frame2` of `clip`, id `<clip>/<frame1>_<frame2>`, poses
+    /// as recorded (not filled).
+    pub fn new(clip: &str, frame1: FrameId, frame2: FrameId, dt: f64) -> Self {
+        Self {
+            id: format!(
+                "{clip}/{}_{}",
+                cmflow_vod::frame_name(frame1),
+                cmflow_vod::frame_name(frame2)
+            ),
+            clip: clip.to_owned(),
+            frame1,
+            frame2,
+            dt,
+            pose_filled: false,
+        }
+    }
+
     /// The sample's place in its recording.
     pub fn place(&self) -> PairPlace {
         PairPlace::new(&self.clip, self.frame1, self.frame2)
@@ -393,6 +410,28 @@ mod tests {
             opt_flow: Some(vec![[-1.0, 0.25]; n]),
             opt_valid: Some(vec![1; n]),
         }
+    }
+
+    /// The store's file format, byte for byte: a change to the encoding (key order, metadata,
+    /// dtypes) fails here before it silently invalidates users' stores. After an intended
+    /// change, regenerate with `CMFLOW_BLESS=1 cargo test --workspace golden` and bump the store
+    /// format version.
+    #[test]
+    fn golden_sample_file_bytes() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/sample.safetensors");
+        let bytes = sample(5).to_bytes().unwrap();
+        if std::env::var_os("CMFLOW_BLESS").is_some() {
+            std::fs::write(&path, &bytes).unwrap();
+        }
+        let golden = std::fs::read(&path).unwrap();
+        assert!(
+            bytes == golden,
+            "{} differs from the encoding ({} vs {} bytes)",
+            path.display(),
+            bytes.len(),
+            golden.len()
+        );
+        assert_eq!(Sample::from_bytes(&golden).unwrap(), sample(5));
     }
 
     #[test]

@@ -113,20 +113,10 @@ pub fn flow_file_hint(dir: &Path, frame1: FrameId) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use cmflow_geometry::{Mat3, Transform3};
-    use nalgebra::Matrix3x4;
 
     fn calib() -> Calibration {
         // Camera looking along the sensor's x axis; 100 px focal length, 64 × 48 image.
-        Calibration {
-            p2: Matrix3x4::new(100.0, 0.0, 32.0, 0.0, 0.0, 100.0, 24.0, 0.0, 0.0, 0.0, 1.0, 0.0),
-            r0_rect: Mat3::identity(),
-            camera_from_sensor: Transform3::from_parts(
-                Mat3::new(0.0, -1.0, 0.0, 0.0, 0.0, -1.0, 1.0, 0.0, 0.0),
-                Vec3::zeros(),
-            )
-            .unwrap(),
-        }
+        Calibration::forward_pinhole(100.0, 32.0, 24.0)
     }
 
     /// A flow field whose value encodes the pixel: du = x, dv = 100 + y.

@@ -194,9 +194,127 @@ pub fn line_plot(path: &Path, spec: &PlotSpec, series: &[Series]) -> Result<(), 
     crate::write_png(path, w, h, &buffer)
 }
 
+/// One bar: a value with an optional interval drawn as a whisker.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bar {
+    pub label: String,
+    pub value: f64,
+    /// `(lo, hi)`, e.g. a 95 % confidence interval.
+    pub interval: Option<(f64, f64)>,
+}
+
+/// Vertical bars from zero with whiskers, one per label (in order), written as a PNG
+/// (atomically). Non-finite values draw no bar.
+pub fn bar_chart(path: &Path, spec: &PlotSpec, bars: &[Bar]) -> Result<(), VizError> {
+    register_embedded_font();
+    let (w, h) = (spec.width.max(200), spec.height.max(150));
+    let mut buffer = vec![255u8; w as usize * h as usize * 3];
+    let top = bars
+        .iter()
+        .flat_map(|b| [b.value, b.interval.map_or(b.value, |i| i.1)])
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::max);
+    let bottom = bars
+        .iter()
+        .flat_map(|b| [b.value, b.interval.map_or(b.value, |i| i.0)])
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::min);
+    let span = (top - bottom).max(1e-9);
+    let (y0, y1) = (bottom - 0.05 * span * f64::from(bottom < 0.0), top + 0.08 * span);
+    let fail = |e: &dyn std::fmt::Display| VizError::Encode {
+        path: path.to_owned(),
+        message: format!("bar chart: {e}"),
+    };
+    let n = bars.len().max(1);
+    {
+        let root = BitMapBackend::with_buffer(&mut buffer, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| fail(&e))?;
+        let labels: Vec<String> = bars.iter().map(|b| b.label.clone()).collect();
+        let mut chart = ChartBuilder::on(&root)
+            .caption(&spec.title, (FONT, 22))
+            .margin(12)
+            .x_label_area_size(60)
+            .y_label_area_size(64)
+            .build_cartesian_2d(-0.5f64..n as f64 - 0.5, y0..y1)
+            .map_err(|e| fail(&e))?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(n)
+            .x_label_formatter(&|x| {
+                let i = x.round();
+                if (x - i).abs() < 1e-6 && i >= 0.0 {
+                    labels.get(i as usize).cloned().unwrap_or_default()
+                } else {
+                    String::new()
+                }
+            })
+            .x_desc(spec.x_label.as_str())
+            .y_desc(spec.y_label.as_str())
+            .label_style((FONT, 14))
+            .axis_desc_style((FONT, 16))
+            .draw()
+            .map_err(|e| fail(&e))?;
+        for (i, b) in bars.iter().enumerate() {
+            if !b.value.is_finite() {
+                continue;
+            }
+            let colour = rgb(SERIES_COLOURS[i % SERIES_COLOURS.len()]);
+            let x = i as f64;
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(x - 0.35, 0.0), (x + 0.35, b.value)],
+                    colour.mix(0.8).filled(),
+                )))
+                .map_err(|e| fail(&e))?;
+            if let Some((lo, hi)) = b.interval.filter(|(lo, hi)| lo.is_finite() && hi.is_finite()) {
+                let whisker = vec![(x, lo), (x, hi)];
+                let caps = [
+                    vec![(x - 0.12, lo), (x + 0.12, lo)],
+                    vec![(x - 0.12, hi), (x + 0.12, hi)],
+                ];
+                for line in std::iter::once(whisker).chain(caps) {
+                    chart
+                        .draw_series(std::iter::once(PathElement::new(line, BLACK.stroke_width(2))))
+                        .map_err(|e| fail(&e))?;
+                }
+            }
+        }
+        root.present().map_err(|e| fail(&e))?;
+    }
+    crate::write_png(path, w, h, &buffer)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bars_have_their_colours_and_whiskers() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bars.png");
+        let bars = [
+            Bar {
+                label: "a".into(),
+                value: 0.12,
+                interval: Some((0.10, 0.14)),
+            },
+            Bar {
+                label: "b".into(),
+                value: 0.2,
+                interval: None,
+            },
+            Bar {
+                label: "nan".into(),
+                value: f64::NAN,
+                interval: None,
+            },
+        ];
+        bar_chart(&path, &PlotSpec::new("EPE", "config", "EPE [m]"), &bars).unwrap();
+        let img = image::open(&path).unwrap().to_rgb8();
+        let blueish = img.pixels().filter(|p| p.0[2] > 150 && p.0[0] < 120).count();
+        assert!(blueish > 1000, "{blueish} pixels of the first bar");
+    }
 
     #[test]
     fn a_plot_has_ink_in_each_series_colour() {

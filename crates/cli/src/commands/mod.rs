@@ -9,6 +9,7 @@ pub mod optflow;
 pub mod prepare;
 pub mod scoring;
 pub mod simulate;
+pub mod study;
 pub mod track;
 pub mod train;
 pub mod viz;

@@ -122,3 +122,46 @@ pub(super) fn scale(sum: &LossValues, n: usize) -> LossValues {
         mot: sum.mot.map(|v| v * k),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `metrics.csv` as a user's plotting script reads it: the header and the row format. After
+    /// an intended change, regenerate with `CMFLOW_BLESS=1 cargo test --workspace golden`.
+    #[test]
+    fn golden_metrics_csv() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/metrics.csv");
+        let epoch = |epoch: usize, val: Option<ValidationMetrics>| EpochLog {
+            epoch,
+            lr: 1e-3 * 0.9f64.powi(epoch as i32),
+            steps: 15,
+            train: LossValues {
+                total: 1.5 - 0.25 * epoch as f32,
+                chamfer: 0.5,
+                smooth: 0.25,
+                radial: 0.125,
+                ego: Some(0.0625),
+                seg: Some(0.5),
+                opt: None,
+                mot: Some(0.03125),
+            },
+            val,
+            best: epoch == 1,
+            seconds: 10.25,
+        };
+        let val = ValidationMetrics {
+            epe: 0.125,
+            acc_s: 0.25,
+            acc_r: 0.5,
+            rne: 0.0625,
+        };
+        let csv = metrics_csv(&[epoch(0, Some(val)), epoch(1, None)]);
+        assert!(csv.starts_with(METRICS_CSV_HEADER));
+        if std::env::var_os("CMFLOW_BLESS").is_some() {
+            std::fs::write(&path, &csv).unwrap();
+        }
+        let golden = std::fs::read_to_string(&path).unwrap_or_default();
+        assert!(csv == golden, "{} differs; the new text:\n{csv}", path.display());
+    }
+}

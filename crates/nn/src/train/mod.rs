@@ -216,7 +216,8 @@ pub fn train_with_options(
             optimizer_checksum,
         };
         checkpoint::write_json(&state_path, &state)?;
-        tracing::info!(epoch, loss = log.train.total, val_rne = ?val.map(|v| v.rne), "epoch done");
+        // Debug: the caller's progress handler prints the epoch's one line.
+        tracing::debug!(epoch, loss = log.train.total, val_rne = ?val.map(|v| v.rne), "epoch done");
         progress(TrainProgress::EpochEnd(log));
     }
     Ok(TrainReport {
@@ -321,14 +322,7 @@ mod tests {
 
     fn sample(clip: &str, frame1: u32) -> Sample {
         let cloud = |k: f32| (0..40).map(|i| [i as f32 + k, 0.0, 0.0, 1.0, 0.0]).collect();
-        let info = SampleInfo {
-            id: format!("{clip}/{frame1}"),
-            clip: clip.into(),
-            frame1,
-            frame2: frame1 + 1,
-            dt: 0.1,
-            pose_filled: false,
-        };
+        let info = SampleInfo::new(clip, frame1, frame1 + 1, 0.1);
         Sample::new(info, cloud(0.0), cloud(0.5), [0.0; 16])
     }
 

@@ -1,0 +1,71 @@
+//! `cmflow study`: runs a plan of configs × seeds (see `studies/`), resumably, and writes
+//! `results.jsonl`, `report.md` and bar charts into `--out`.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+
+use cmflow_study::{Plan, StudyOptions, StudyProgress, run_study, write_study_report};
+
+use super::train::EpochPrinter;
+
+#[derive(clap::Args)]
+pub struct Args {
+    /// The plan (TOML; `studies/smoke.toml`, `studies/paper.toml`).
+    #[arg(long)]
+    plan: PathBuf,
+    /// Study folder: runs/<config>/seed-<s>/, results.jsonl, report.md, epe_<split>.png. Rerun
+    /// the same command to continue an interrupted study.
+    #[arg(long)]
+    out: PathBuf,
+    /// Use this sample store instead of the plan's.
+    #[arg(long)]
+    store: Option<PathBuf>,
+}
+
+fn minutes(seconds: f64) -> String {
+    if seconds < 90.0 {
+        format!("{seconds:.0} s")
+    } else {
+        format!("{:.0} min", seconds / 60.0)
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut plan = Plan::read(&args.plan)?;
+    if let Some(store) = args.store {
+        plan.store = store;
+    }
+    let printer = std::sync::Mutex::new(EpochPrinter::new(""));
+    let on_progress = |event: StudyProgress| match event {
+        StudyProgress::RunStart {
+            index,
+            total,
+            config,
+            seed,
+            eta_seconds,
+        } => {
+            if let Ok(mut p) = printer.lock() {
+                *p = EpochPrinter::new(&format!("{config}/{seed}"));
+            }
+            let eta = eta_seconds.map_or(String::new(), |s| format!(", about {} left", minutes(s)));
+            println!("run {}/{total}: {config}, seed {seed}{eta}", index + 1);
+        }
+        StudyProgress::Skipped { config, seed } => println!("done before: {config}, seed {seed}"),
+        StudyProgress::Training(p) => {
+            if let Ok(printer) = printer.lock() {
+                printer.handle(p);
+            }
+        }
+    };
+    let rows = run_study(&plan, &args.out, &StudyOptions::default(), &on_progress);
+    crate::logging::clear_progress();
+    let rows = rows.with_context(|| format!("study {}", args.plan.display()))?;
+    write_study_report(&plan, &rows, &args.out)?;
+    println!(
+        "{} result rows; report: {}",
+        rows.len(),
+        args.out.join("report.md").display()
+    );
+    Ok(())
+}

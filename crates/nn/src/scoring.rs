@@ -1,0 +1,122 @@
+//! Run a method (a trained model or a non-learned baseline) over samples of a store and score
+//! every frame (SPEC §5): what `eval`, `baseline`, `viz`, `demo` and `study` share.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use cmflow_eval::{FrameMetrics, IcpConfig, Prediction, Summary};
+use cmflow_samples::Sample;
+
+use crate::error::NnError;
+use crate::infer::load_trained;
+
+/// What makes the predictions.
+#[derive(Clone, Debug)]
+pub enum Method {
+    /// A trained network: its run folder and checkpoint file (`best.safetensors` when None).
+    Model { run: PathBuf, checkpoint: Option<PathBuf> },
+    /// Point-to-point ICP between pc1 and pc2 (the paper's non-learned baseline).
+    Icp(IcpConfig),
+    /// The recorded ego motion as the flow of every point (what static accuracy can give).
+    EgoOracle,
+}
+
+/// A method's predictions and scores on one split.
+#[derive(Clone, Debug)]
+pub struct Scored {
+    pub frames: Vec<FrameMetrics>,
+    pub summary: Summary,
+    /// Per sample, in store order.
+    pub predictions: Vec<Prediction>,
+    /// Seconds of prediction (not counting reading the samples), per frame pair.
+    pub seconds_per_frame: f64,
+}
+
+/// Why scoring failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ScoreError {
+    #[error("load the trained model of {run}: {source}")]
+    Model { run: PathBuf, source: NnError },
+    #[error("{method} on {sample}: {message}")]
+    Predict {
+        method: &'static str,
+        sample: String,
+        message: String,
+    },
+    #[error("scoring: {0}")]
+    Eval(#[from] cmflow_eval::EvalError),
+}
+
+/// Runs `method` over `samples` (in store order, so CMFlow(T)'s state follows the clips) and
+/// scores each frame; `tick` is called once per sample.
+pub fn score(method: &Method, samples: &[Sample], tick: &dyn Fn()) -> Result<Scored, ScoreError> {
+    let start = Instant::now();
+    let predictions = match method {
+        Method::Model { run, checkpoint } => predict_with_model(run, checkpoint.as_deref(), samples, tick)?,
+        Method::Icp(config) => samples
+            .iter()
+            .map(|s| {
+                tick();
+                cmflow_eval::icp_baseline(s, config)
+                    .map(|(p, _)| p)
+                    .map_err(|e| ScoreError::Predict {
+                        method: "ICP",
+                        sample: s.info.id.clone(),
+                        message: e.to_string(),
+                    })
+            })
+            .collect::<Result<_, _>>()?,
+        Method::EgoOracle => samples
+            .iter()
+            .map(|s| {
+                tick();
+                cmflow_eval::ego_oracle(s)
+            })
+            .collect(),
+    };
+    let seconds_per_frame = start.elapsed().as_secs_f64() / samples.len().max(1) as f64;
+    let frames = samples
+        .iter()
+        .zip(&predictions)
+        .map(|(s, p)| cmflow_eval::evaluate_sample(s, p))
+        .collect::<Result<Vec<_>, _>>()?;
+    let summary = Summary::from_frames(&frames)?;
+    Ok(Scored {
+        frames,
+        summary,
+        predictions,
+        seconds_per_frame,
+    })
+}
+
+/// Full clouds, batch 1, frame after frame on the CPU; CMFlow(T)'s GRU state is restarted as
+/// in training ([`crate::sequence::HiddenSchedule`]).
+fn predict_with_model(
+    run: &Path,
+    checkpoint: Option<&Path>,
+    samples: &[Sample],
+    tick: &dyn Fn(),
+) -> Result<Vec<Prediction>, ScoreError> {
+    let trained = load_trained(run, checkpoint, &crate::cpu_device()).map_err(|source| ScoreError::Model {
+        run: run.to_owned(),
+        source,
+    })?;
+    let mut runner = trained.sequence_runner(&crate::cpu_device());
+    let mut out = Vec::with_capacity(samples.len());
+    for s in samples {
+        let p = runner
+            .next_pair(&s.info.place(), &s.pc1, &s.pc2, s.info.dt as f32)
+            .map_err(|e| ScoreError::Predict {
+                method: "the model",
+                sample: s.info.id.clone(),
+                message: e.to_string(),
+            })?;
+        out.push(Prediction {
+            flow: p.flow,
+            pred_static: Some(p.static_mask),
+            transform: Some(p.radar2_from_radar1),
+        });
+        tick();
+    }
+    Ok(out)
+}

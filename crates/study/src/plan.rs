@@ -1,0 +1,272 @@
+//! A study plan (`studies/*.toml`): the configs to compare, the seeds, the store and the splits
+//! to score.
+//!
+//! ```toml
+//! store = "../runs/demo/store"   # relative to the plan file, or absolute
+//! splits = ["val", "test"]       # default: test
+//! seeds = [1, 2, 3]
+//! reference = "cmflow"           # paired differences against this config
+//!
+//! [[config]]
+//! name = "cmflow"
+//! method = "cmflow"              # cmflow | cmflow-t | raflow | icp | ego-oracle
+//! size = "small"                 # paper | small (default small)
+//! supervision = "o,l,c"          # none | o | o,l | o,c | o,l,c | gt (default: o,l,c; none for raflow)
+//! epochs = 16
+//! train_fraction = 1.0           # optional
+//! compat = "fixed"               # optional
+//! seeds = [1, 2, 3, 4, 5]        # optional: overrides the plan's seeds
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use cmflow_nn::loss::Supervision;
+use cmflow_nn::scoring::Method;
+use cmflow_nn::train::TrainConfig;
+use cmflow_nn::{ModelKind, SizePreset};
+use cmflow_supervision::Compat;
+use cmflow_vod::Split;
+use serde::{Deserialize, Serialize};
+
+use crate::StudyError;
+
+/// The plan as written.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanFile {
+    pub store: PathBuf,
+    #[serde(default)]
+    pub splits: Vec<String>,
+    pub seeds: Vec<u64>,
+    pub reference: Option<String>,
+    #[serde(rename = "config")]
+    pub configs: Vec<ConfigSpec>,
+}
+
+/// One config of a plan as written.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ConfigSpec {
+    pub name: String,
+    pub method: String,
+    pub size: Option<String>,
+    pub supervision: Option<String>,
+    pub epochs: Option<usize>,
+    pub batch_size: Option<usize>,
+    pub lr: Option<f64>,
+    pub train_fraction: Option<f64>,
+    pub compat: Option<String>,
+    pub seeds: Option<Vec<u64>>,
+}
+
+/// What a config runs.
+#[derive(Clone, Debug)]
+pub enum Recipe {
+    /// A network trained per seed (the config's `seed` is replaced by each run's).
+    Train(Box<TrainConfig>),
+    /// A non-learned method: one run, the same for every seed.
+    Baseline(Method),
+}
+
+/// A resolved config.
+#[derive(Clone, Debug)]
+pub struct StudyConfig {
+    pub name: String,
+    pub recipe: Recipe,
+    /// The seeds it runs with (one, `0`, for a baseline).
+    pub seeds: Vec<u64>,
+}
+
+/// A resolved plan.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// The text it was read from (kept beside the results, so a rerun can tell it is the same
+    /// study).
+    pub file: PlanFile,
+    pub store: PathBuf,
+    pub splits: Vec<Split>,
+    pub configs: Vec<StudyConfig>,
+    pub reference: Option<String>,
+}
+
+impl Plan {
+    /// Reads and checks a plan file; a relative store is taken from the plan's folder.
+    pub fn read(path: &Path) -> Result<Self, StudyError> {
+        let text = std::fs::read_to_string(path).map_err(|e| StudyError::Plan {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        let file: PlanFile = toml::from_str(&text).map_err(|e| StudyError::Plan {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        Self::resolve(file, base).map_err(|message| StudyError::Plan {
+            path: path.to_owned(),
+            message,
+        })
+    }
+
+    /// Checks `file` and resolves its configs; a relative store is joined to `base`.
+    pub fn resolve(file: PlanFile, base: &Path) -> Result<Self, String> {
+        if file.configs.is_empty() {
+            return Err("no [[config]]".into());
+        }
+        let mut names: Vec<&str> = file.configs.iter().map(|c| c.name.as_str()).collect();
+        names.sort_unstable();
+        if let Some(w) = names.windows(2).find(|w| w[0] == w[1]) {
+            return Err(format!("config name {:?} appears twice", w[0]));
+        }
+        if let Some(r) = &file.reference
+            && !names.contains(&r.as_str())
+        {
+            return Err(format!("reference {r:?} is not a config of the plan"));
+        }
+        let splits = if file.splits.is_empty() {
+            vec![Split::Test]
+        } else {
+            file.splits
+                .iter()
+                .map(|s| s.parse::<Split>())
+                .collect::<Result<_, _>>()?
+        };
+        let configs = file
+            .configs
+            .iter()
+            .map(|c| resolve_config(c, &file.seeds).map_err(|e| format!("config {:?}: {e}", c.name)))
+            .collect::<Result<_, _>>()?;
+        Ok(Self {
+            store: if file.store.is_absolute() {
+                file.store.clone()
+            } else {
+                base.join(&file.store)
+            },
+            splits,
+            configs,
+            reference: file.reference.clone(),
+            file,
+        })
+    }
+
+    /// Every (config, seed) run in plan order.
+    pub fn runs(&self) -> Vec<(&StudyConfig, u64)> {
+        self.configs
+            .iter()
+            .flat_map(|c| c.seeds.iter().map(move |&s| (c, s)))
+            .collect()
+    }
+}
+
+fn resolve_config(c: &ConfigSpec, plan_seeds: &[u64]) -> Result<StudyConfig, String> {
+    let seeds = c.seeds.clone().unwrap_or_else(|| plan_seeds.to_vec());
+    let recipe = match c.method.as_str() {
+        "icp" => Recipe::Baseline(Method::Icp(cmflow_eval::IcpConfig::default())),
+        "ego-oracle" => Recipe::Baseline(Method::EgoOracle),
+        model => {
+            let model: ModelKind = model.parse()?;
+            let supervision: Supervision = match &c.supervision {
+                Some(s) => s.parse()?,
+                None if model == ModelKind::Raflow => Supervision::NONE,
+                None => Supervision::ALL,
+            };
+            let defaults = TrainConfig::default();
+            Recipe::Train(Box::new(TrainConfig {
+                model,
+                supervision,
+                size: c.size.as_deref().map_or(Ok(SizePreset::Small), str::parse)?,
+                epochs: c.epochs.unwrap_or(16),
+                batch_size: c.batch_size.unwrap_or(defaults.batch_size),
+                lr: c.lr.unwrap_or(defaults.lr),
+                train_fraction: c.train_fraction,
+                compat: c.compat.as_deref().map_or(Ok(Compat::Fixed), str::parse)?,
+                ..defaults
+            }))
+        }
+    };
+    let seeds = match recipe {
+        Recipe::Baseline(_) => vec![0],
+        Recipe::Train(_) if seeds.is_empty() => return Err("no seeds".into()),
+        Recipe::Train(_) => seeds,
+    };
+    Ok(StudyConfig {
+        name: c.name.clone(),
+        recipe,
+        seeds,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(text: &str) -> Result<Plan, String> {
+        Plan::resolve(toml::from_str(text).map_err(|e| e.to_string())?, Path::new("/plans"))
+    }
+
+    #[test]
+    fn the_shipped_plans_parse() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
+        for name in ["smoke.toml", "paper.toml"] {
+            let plan = Plan::read(&dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert!(!plan.runs().is_empty(), "{name}");
+        }
+        let paper = Plan::read(&dir.join("paper.toml")).unwrap();
+        // Table 2's rows have five seeds, baselines one run.
+        let seeds = |n: &str| paper.configs.iter().find(|c| c.name == n).unwrap().seeds.len();
+        assert_eq!((seeds("cmflow-o"), seeds("raflow"), seeds("icp")), (5, 3, 1));
+    }
+
+    #[test]
+    fn configs_resolve_with_defaults_and_errors_name_the_config() {
+        let plan = parse(
+            r#"
+store = "store"
+seeds = [3, 4]
+[[config]]
+name = "a"
+method = "cmflow-t"
+train_fraction = 0.5
+[[config]]
+name = "r"
+method = "raflow"
+"#,
+        )
+        .unwrap();
+        assert_eq!(plan.store, Path::new("/plans/store"));
+        assert_eq!(plan.splits, [Split::Test]);
+        let Recipe::Train(a) = &plan.configs[0].recipe else {
+            panic!()
+        };
+        assert_eq!(
+            (a.model, a.supervision, a.size),
+            (ModelKind::CmflowT, Supervision::ALL, SizePreset::Small)
+        );
+        assert_eq!(a.train_fraction, Some(0.5));
+        let Recipe::Train(r) = &plan.configs[1].recipe else {
+            panic!()
+        };
+        assert_eq!(r.supervision, Supervision::NONE);
+        assert_eq!(plan.runs().len(), 4);
+        for (bad, needle) in [
+            (
+                "store = \"s\"\nseeds = [1]\n[[config]]\nname = \"x\"\nmethod = \"pointnet\"\n",
+                "x",
+            ),
+            (
+                "store = \"s\"\nseeds = [1]\nreference = \"y\"\n[[config]]\nname = \"x\"\nmethod = \"icp\"\n",
+                "reference",
+            ),
+            (
+                "store = \"s\"\nseeds = [1]\n[[config]]\nname = \"x\"\nmethod = \"icp\"\n[[config]]\nname = \"x\"\nmethod = \"icp\"\n",
+                "twice",
+            ),
+            (
+                "store = \"s\"\nseeds = []\n[[config]]\nname = \"x\"\nmethod = \"cmflow\"\n",
+                "no seeds",
+            ),
+        ] {
+            let err = parse(bad).unwrap_err();
+            assert!(err.contains(needle), "{needle}: {err}");
+        }
+    }
+}

@@ -1,0 +1,241 @@
+//! The study's `report.md` and bar charts: per config and split the mean ± sd and 95 %
+//! interval over seeds of each headline metric, the paired per-seed differences against the
+//! reference config, and whether each run converged.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use cmflow_eval::{SeedStats, Summary, paired_difference, verdict};
+use cmflow_viz::{Bar, PlotSpec, bar_chart};
+use cmflow_vod::Split;
+
+use crate::runner::ResultRow;
+use crate::{Plan, StudyError};
+
+/// A headline metric: its column name, how to read it from a summary, decimals, and whether
+/// lower is better.
+struct Metric {
+    name: &'static str,
+    get: fn(&Summary) -> Option<f64>,
+    decimals: usize,
+    lower_is_better: bool,
+}
+
+const METRICS: [Metric; 8] = [
+    Metric {
+        name: "EPE [m]",
+        get: |s| Some(s.epe),
+        decimals: 4,
+        lower_is_better: true,
+    },
+    Metric {
+        name: "AccS",
+        get: |s| Some(s.acc_s),
+        decimals: 3,
+        lower_is_better: false,
+    },
+    Metric {
+        name: "AccR",
+        get: |s| Some(s.acc_r),
+        decimals: 3,
+        lower_is_better: false,
+    },
+    Metric {
+        name: "RNE [m]",
+        get: |s| Some(s.rne),
+        decimals: 4,
+        lower_is_better: true,
+    },
+    Metric {
+        name: "MRNE [m]",
+        get: |s| s.mrne,
+        decimals: 4,
+        lower_is_better: true,
+    },
+    Metric {
+        name: "mIoU",
+        get: |s| s.miou,
+        decimals: 3,
+        lower_is_better: false,
+    },
+    Metric {
+        name: "RTE [m]",
+        get: |s| s.rte_m,
+        decimals: 4,
+        lower_is_better: true,
+    },
+    Metric {
+        name: "RAE [°]",
+        get: |s| s.rae_deg,
+        decimals: 3,
+        lower_is_better: true,
+    },
+];
+
+fn rows_of<'a>(rows: &'a [ResultRow], config: &str, split: Split) -> Vec<&'a ResultRow> {
+    rows.iter().filter(|r| r.config == config && r.split == split).collect()
+}
+
+fn stats(rows: &[&ResultRow], metric: &Metric) -> Option<SeedStats> {
+    let values: Option<Vec<f64>> = rows.iter().map(|r| (metric.get)(&r.summary)).collect();
+    SeedStats::of(&values?)
+}
+
+/// `(seed, candidate, reference)` for every seed of the candidate; a reference with a single run
+/// (a baseline) pairs with every seed.
+fn pairs(cand: &[&ResultRow], reference: &[&ResultRow], metric: &Metric) -> Vec<(u64, f64, f64)> {
+    cand.iter()
+        .filter_map(|c| {
+            let r = if reference.len() == 1 {
+                reference[0]
+            } else {
+                reference.iter().find(|r| r.seed == c.seed)?
+            };
+            Some((c.seed, (metric.get)(&c.summary)?, (metric.get)(&r.summary)?))
+        })
+        .collect()
+}
+
+/// The report as Markdown.
+pub fn render_study_report(plan: &Plan, rows: &[ResultRow]) -> String {
+    let mut md = String::new();
+    // Writing into a String cannot fail.
+    let _ = write_report(&mut md, plan, rows);
+    md
+}
+
+fn write_report(md: &mut String, plan: &Plan, rows: &[ResultRow]) -> std::fmt::Result {
+    writeln!(md, "# cmflow study\n")?;
+    writeln!(
+        md,
+        "Store `{}`; {} configs, {} runs finished of {}. Each cell: mean ± sample sd over seeds [95 % \
+         Student-t interval of the mean]; a baseline is one run.\n",
+        plan.store.display(),
+        plan.configs.len(),
+        rows.iter()
+            .map(|r| (&r.config, r.seed))
+            .collect::<std::collections::BTreeSet<_>>()
+            .len(),
+        plan.runs().len()
+    )?;
+    for &split in &plan.splits {
+        writeln!(md, "## {split} split\n")?;
+        let header: Vec<&str> = METRICS.iter().map(|m| m.name).collect();
+        writeln!(md, "| config | seeds | {} |", header.join(" | "))?;
+        writeln!(md, "| --- | ---: |{}", " ---: |".repeat(METRICS.len()))?;
+        for c in &plan.configs {
+            let rs = rows_of(rows, &c.name, split);
+            if rs.is_empty() {
+                continue;
+            }
+            let cells: Vec<String> = METRICS
+                .iter()
+                .map(|m| stats(&rs, m).map_or("–".into(), |s| s.display(m.decimals)))
+                .collect();
+            writeln!(md, "| {} | {} | {} |", c.name, rs.len(), cells.join(" | "))?;
+        }
+        writeln!(md)?;
+        if let Some(reference) = &plan.reference {
+            write_paired(md, plan, rows, split, reference)?;
+        }
+    }
+    write_convergence(md, rows)
+}
+
+fn write_paired(md: &mut String, plan: &Plan, rows: &[ResultRow], split: Split, reference: &str) -> std::fmt::Result {
+    let base = rows_of(rows, reference, split);
+    if base.is_empty() {
+        return Ok(());
+    }
+    writeln!(
+        md,
+        "Paired differences against `{reference}` (config − reference, per seed; the verdict says \
+         whether the 95 % interval excludes zero in the better direction):\n"
+    )?;
+    let header: Vec<&str> = METRICS.iter().map(|m| m.name).collect();
+    writeln!(md, "| config | pairs | {} |", header.join(" | "))?;
+    writeln!(md, "| --- | ---: |{}", " --- |".repeat(METRICS.len()))?;
+    for c in plan.configs.iter().filter(|c| c.name != reference) {
+        let cand = rows_of(rows, &c.name, split);
+        if cand.is_empty() {
+            continue;
+        }
+        let n = pairs(&cand, &base, &METRICS[0]).len();
+        let cells: Vec<String> = METRICS
+            .iter()
+            .map(|m| match paired_difference(&pairs(&cand, &base, m)) {
+                Some(d) => {
+                    let better = verdict(&d, m.lower_is_better);
+                    format!("{} {}", d.display(m.decimals), verdict_word(better))
+                }
+                None => "–".into(),
+            })
+            .collect();
+        writeln!(md, "| {} | {n} | {} |", c.name, cells.join(" | "))?;
+    }
+    writeln!(md)
+}
+
+fn verdict_word(v: cmflow_eval::Verdict) -> &'static str {
+    match v {
+        cmflow_eval::Verdict::Reproduced => "**better**",
+        cmflow_eval::Verdict::Contradicted => "**worse**",
+        cmflow_eval::Verdict::Inconclusive => "(no difference shown)",
+    }
+}
+
+/// Runs whose best validation epoch is the last one may not have converged: said, not hidden.
+fn write_convergence(md: &mut String, rows: &[ResultRow]) -> std::fmt::Result {
+    let mut seen = std::collections::BTreeSet::new();
+    let unconverged: Vec<String> = rows
+        .iter()
+        .filter(|r| seen.insert((r.config.clone(), r.seed)))
+        .filter_map(|r| match (r.best_epoch, r.epochs) {
+            (Some(best), Some(n)) if best + 1 == n => Some(format!("{} (seed {})", r.config, r.seed)),
+            _ => None,
+        })
+        .collect();
+    writeln!(md, "## Convergence\n")?;
+    if unconverged.is_empty() {
+        writeln!(
+            md,
+            "Every trained run reached its best validation RNE before its last epoch."
+        )
+    } else {
+        writeln!(
+            md,
+            "Best validation RNE at the last epoch (may not have converged): {}.",
+            unconverged.join(", ")
+        )
+    }
+}
+
+/// Writes `report.md` and one EPE bar chart per split (`epe_<split>.png`) into `out`.
+pub fn write_study_report(plan: &Plan, rows: &[ResultRow], out: &Path) -> Result<(), StudyError> {
+    let path = out.join("report.md");
+    cmflow_vod::write_atomic(&path, render_study_report(plan, rows).as_bytes()).map_err(|e| StudyError::Results {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    for &split in &plan.splits {
+        let bars: Vec<Bar> = plan
+            .configs
+            .iter()
+            .filter_map(|c| {
+                let s = stats(&rows_of(rows, &c.name, split), &METRICS[0])?;
+                Some(Bar {
+                    label: c.name.clone(),
+                    value: s.mean,
+                    interval: s.ci95,
+                })
+            })
+            .collect();
+        let png = out.join(format!("epe_{split}.png"));
+        let spec = PlotSpec::new(format!("{split} EPE: mean and 95 % interval over seeds"), "", "EPE [m]");
+        bar_chart(&png, &spec, &bars).map_err(|e| StudyError::Picture {
+            path: png.clone(),
+            message: e.to_string(),
+        })?;
+    }
+    Ok(())
+}

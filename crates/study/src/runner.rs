@@ -1,0 +1,251 @@
+//! Runs a plan one (config, seed) after another, resumably: every finished run's rows are in
+//! `results.jsonl` (rewritten atomically after each run), an interrupted training continues
+//! from its last epoch (`cmflow_nn::train` resume), so a killed study rerun with the same
+//! command ends with the same numbers as an uninterrupted one (CPU).
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use cmflow_eval::{Summary, TrajectoryMetrics};
+use cmflow_nn::error::NnError;
+use cmflow_nn::scoring::{Method, score};
+use cmflow_nn::train::{TrainOptions, TrainProgress, train_with_options};
+use cmflow_samples::{Sample, SampleStore};
+use cmflow_vod::Split;
+use serde::{Deserialize, Serialize};
+
+use crate::StudyError;
+use crate::plan::{Plan, Recipe, StudyConfig};
+
+/// One run scored on one split: a line of `results.jsonl`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ResultRow {
+    pub config: String,
+    pub seed: u64,
+    pub split: Split,
+    pub summary: Summary,
+    /// Chained odometry per unbroken clip of the split.
+    pub trajectories: Vec<(String, TrajectoryMetrics)>,
+    /// Epoch with the best validation RNE and the number trained (learned methods).
+    pub best_epoch: Option<usize>,
+    pub epochs: Option<usize>,
+    /// Wall seconds of training (0 for a baseline, or when the training was found finished)
+    /// and of scoring this split.
+    pub train_seconds: f64,
+    pub score_seconds: f64,
+}
+
+/// Progress of a study, for a progress line.
+#[derive(Clone, Debug)]
+pub enum StudyProgress<'a> {
+    /// Run `index` (0-based) of `total` starts; `eta_seconds` from the runs done in this call.
+    RunStart {
+        index: usize,
+        total: usize,
+        config: &'a str,
+        seed: u64,
+        eta_seconds: Option<f64>,
+    },
+    /// A finished run found in `results.jsonl`.
+    Skipped {
+        config: &'a str,
+        seed: u64,
+    },
+    Training(TrainProgress),
+}
+
+/// Options of a study call that are not part of the study.
+#[derive(Clone, Debug, Default)]
+pub struct StudyOptions {
+    /// Stop after this many runs of this call (tests use it to interrupt a study).
+    pub max_runs: Option<usize>,
+}
+
+/// File names inside a study folder.
+pub const RESULTS_FILE: &str = "results.jsonl";
+const PLAN_COPY: &str = "plan.json";
+
+/// Runs (or completes) the study of `plan` in `out` and returns every result row.
+pub fn run_study(
+    plan: &Plan,
+    out: &Path,
+    options: &StudyOptions,
+    progress: &(dyn Fn(StudyProgress) + Sync),
+) -> Result<Vec<ResultRow>, StudyError> {
+    std::fs::create_dir_all(out).map_err(|e| StudyError::io(out, e))?;
+    check_same_plan(plan, out)?;
+    let results_path = out.join(RESULTS_FILE);
+    let mut rows: Vec<ResultRow> = if results_path.is_file() {
+        cmflow_nn::train::checkpoint::read_jsonl(&results_path).map_err(|e| StudyError::Results {
+            path: results_path.clone(),
+            message: e.to_string(),
+        })?
+    } else {
+        Vec::new()
+    };
+    let splits = load_splits(&plan.store, &plan.splits)?;
+    let runs = plan.runs();
+    let started = Instant::now();
+    let mut done_here = 0usize;
+    for (index, (config, seed)) in runs.iter().enumerate() {
+        if plan
+            .splits
+            .iter()
+            .all(|split| has_row(&rows, &config.name, *seed, *split))
+        {
+            progress(StudyProgress::Skipped {
+                config: &config.name,
+                seed: *seed,
+            });
+            continue;
+        }
+        if options.max_runs.is_some_and(|m| done_here >= m) {
+            break;
+        }
+        let remaining = runs.len() - index;
+        progress(StudyProgress::RunStart {
+            index,
+            total: runs.len(),
+            config: &config.name,
+            seed: *seed,
+            eta_seconds: (done_here > 0).then(|| started.elapsed().as_secs_f64() / done_here as f64 * remaining as f64),
+        });
+        let new = run_one(plan, config, *seed, &splits, out, progress)?;
+        rows.retain(|r| !(r.config == config.name && r.seed == *seed));
+        rows.extend(new);
+        cmflow_nn::train::checkpoint::write_jsonl(&results_path, &rows).map_err(|e| StudyError::Results {
+            path: results_path.clone(),
+            message: e.to_string(),
+        })?;
+        done_here += 1;
+    }
+    Ok(rows)
+}
+
+fn has_row(rows: &[ResultRow], config: &str, seed: u64, split: Split) -> bool {
+    rows.iter()
+        .any(|r| r.config == config && r.seed == seed && r.split == split)
+}
+
+/// A study folder belongs to one plan: rerunning it with another plan would mix results.
+fn check_same_plan(plan: &Plan, out: &Path) -> Result<(), StudyError> {
+    let path = out.join(PLAN_COPY);
+    let text = serde_json::to_string_pretty(&plan.file).map_err(|e| StudyError::Results {
+        path: path.clone(),
+        message: e.to_string(),
+    })?;
+    match std::fs::read_to_string(&path) {
+        Ok(old) if old == text => Ok(()),
+        Ok(_) => Err(StudyError::OtherPlan { out: out.to_owned() }),
+        Err(_) => cmflow_vod::write_atomic(&path, text.as_bytes()).map_err(|e| StudyError::Results {
+            path,
+            message: e.to_string(),
+        }),
+    }
+}
+
+fn load_splits(store: &Path, splits: &[Split]) -> Result<Vec<(Split, Vec<Sample>)>, StudyError> {
+    let store_ = SampleStore::new(store);
+    splits
+        .iter()
+        .map(|&split| {
+            let samples = store_.load_split(split, None).map_err(|e| StudyError::Store {
+                path: store.to_owned(),
+                message: e.to_string(),
+            })?;
+            if samples.is_empty() {
+                return Err(StudyError::Store {
+                    path: store.to_owned(),
+                    message: format!("the {split} split has no samples"),
+                });
+            }
+            Ok((split, samples))
+        })
+        .collect()
+}
+
+/// The run folder of a learned config's seed.
+pub fn run_dir(out: &Path, config: &str, seed: u64) -> PathBuf {
+    out.join("runs").join(config).join(format!("seed-{seed}"))
+}
+
+fn run_one(
+    plan: &Plan,
+    config: &StudyConfig,
+    seed: u64,
+    splits: &[(Split, Vec<Sample>)],
+    out: &Path,
+    progress: &(dyn Fn(StudyProgress) + Sync),
+) -> Result<Vec<ResultRow>, StudyError> {
+    let t0 = Instant::now();
+    let (method, best_epoch, epochs) = match &config.recipe {
+        Recipe::Baseline(method) => (method.clone(), None, None),
+        Recipe::Train(base) => {
+            let cfg = cmflow_nn::train::TrainConfig {
+                seed,
+                ..(**base).clone()
+            };
+            let run = run_dir(out, &config.name, seed);
+            let report = train_resumably(&cfg, &plan.store, &run, progress)?;
+            (
+                Method::Model { run, checkpoint: None },
+                report.best_epoch,
+                Some(report.epochs.len()),
+            )
+        }
+    };
+    let train_seconds = t0.elapsed().as_secs_f64();
+    let mut rows = Vec::new();
+    for (split, samples) in splits {
+        let t1 = Instant::now();
+        let scored = score(&method, samples, &|| {}).map_err(|e| StudyError::Score {
+            config: config.name.clone(),
+            seed,
+            message: e.to_string(),
+        })?;
+        let trajectories = cmflow_eval::clip_trajectories(samples, &scored.predictions)
+            .map_err(|e| StudyError::Score {
+                config: config.name.clone(),
+                seed,
+                message: e.to_string(),
+            })?
+            .into_iter()
+            .map(|t| (t.clip, t.metrics))
+            .collect();
+        rows.push(ResultRow {
+            config: config.name.clone(),
+            seed,
+            split: *split,
+            summary: scored.summary,
+            trajectories,
+            best_epoch,
+            epochs,
+            train_seconds,
+            score_seconds: t1.elapsed().as_secs_f64(),
+        });
+    }
+    Ok(rows)
+}
+
+/// Trains `cfg` into `run`, continuing an interrupted training of the same config.
+fn train_resumably(
+    cfg: &cmflow_nn::train::TrainConfig,
+    store: &Path,
+    run: &Path,
+    progress: &(dyn Fn(StudyProgress) + Sync),
+) -> Result<cmflow_nn::train::TrainReport, StudyError> {
+    let on_train = |p| progress(StudyProgress::Training(p));
+    let resumable = run.join("train_state.json").is_file();
+    let mut report = train_with_options(cfg, store, run, &TrainOptions { resume: resumable }, &on_train);
+    if resumable && matches!(report, Err(NnError::Resume(_))) {
+        tracing::warn!(
+            "{}: cannot resume (another config or a damaged state); training afresh",
+            run.display()
+        );
+        report = train_with_options(cfg, store, run, &TrainOptions::default(), &on_train);
+    }
+    report.map_err(|e| StudyError::Train {
+        run: run.to_owned(),
+        message: e.to_string(),
+    })
+}

@@ -1,0 +1,125 @@
+//! The study runner on the simulator's `tiny` preset: 2 trained configs × 2 seeds × 2 epochs
+//! and a baseline. A study interrupted between runs and inside a training ends, when rerun,
+//! with exactly the numbers of an uninterrupted one.
+
+use std::path::{Path, PathBuf};
+
+use cmflow_nn::train::{TrainConfig, train};
+use cmflow_samples::{PrepareConfig, PrepareOptions, prepare};
+use cmflow_sim::{Preset, SimConfig, simulate};
+use cmflow_study::{Plan, PlanFile, Recipe, ResultRow, StudyOptions, render_study_report, run_dir, run_study};
+use cmflow_vod::{ClipSet, Split};
+
+fn make_store(dir: &Path) -> PathBuf {
+    let sim = dir.join("sim");
+    simulate(&SimConfig::preset(Preset::Tiny, 5), &sim, &|_, _| {}).unwrap();
+    let store = dir.join("store");
+    let options = PrepareOptions {
+        root: sim.clone(),
+        store: store.clone(),
+        splits: Split::ALL.to_vec(),
+        clips: ClipSet::read(&sim.join(cmflow_sim::SPLIT_FILE)).unwrap(),
+        tracks: None,
+        flow: None,
+        config: PrepareConfig::default(),
+    };
+    prepare(&options, &|_| {}).unwrap();
+    store
+}
+
+fn smoke_plan(store: &Path) -> Plan {
+    let text = format!(
+        r#"
+store = "{}"
+splits = ["val", "test"]
+seeds = [1, 2]
+reference = "cmflow"
+
+[[config]]
+name = "cmflow"
+method = "cmflow"
+supervision = "o"
+epochs = 2
+batch_size = 4
+
+[[config]]
+name = "raflow"
+method = "raflow"
+epochs = 2
+batch_size = 4
+
+[[config]]
+name = "icp"
+method = "icp"
+"#,
+        store.display()
+    );
+    Plan::resolve(toml::from_str::<PlanFile>(&text).unwrap(), Path::new(".")).unwrap()
+}
+
+/// The rows without their wall times.
+fn numbers(rows: &[ResultRow]) -> Vec<ResultRow> {
+    rows.iter()
+        .map(|r| ResultRow {
+            train_seconds: 0.0,
+            score_seconds: 0.0,
+            ..r.clone()
+        })
+        .collect()
+}
+
+#[test]
+fn an_interrupted_study_ends_with_the_numbers_of_an_uninterrupted_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = make_store(dir.path());
+    let plan = smoke_plan(&store);
+    assert_eq!(plan.runs().len(), 5, "2 configs × 2 seeds + one baseline run");
+
+    let whole = run_study(&plan, &dir.path().join("whole"), &StudyOptions::default(), &|_| {}).unwrap();
+    assert_eq!(whole.len(), 5 * 2, "5 runs × 2 splits");
+
+    // Interrupted after the first run, then inside the second run's training (its first epoch
+    // done, as a kill after epoch 0 leaves it), then rerun to the end.
+    let out = dir.path().join("interrupted");
+    let first = run_study(&plan, &out, &StudyOptions { max_runs: Some(1) }, &|_| {}).unwrap();
+    assert_eq!(first.len(), 2);
+    let Recipe::Train(cfg) = &plan.configs[0].recipe else {
+        panic!("cmflow trains")
+    };
+    let half = TrainConfig {
+        seed: 2,
+        epochs: 1,
+        ..(**cfg).clone()
+    };
+    train(&half, &store, &run_dir(&out, "cmflow", 2), &|_| {}).unwrap();
+    let skipped = std::sync::atomic::AtomicUsize::new(0);
+    let rest = run_study(&plan, &out, &StudyOptions::default(), &|p| {
+        if matches!(p, cmflow_study::StudyProgress::Skipped { .. }) {
+            skipped.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
+    })
+    .unwrap();
+    assert_eq!(skipped.into_inner(), 1, "the finished run is not run again");
+    assert_eq!(numbers(&rest), numbers(&whole));
+
+    // The report has every config with its seeds, a paired table and a chart per split.
+    let report = render_study_report(&plan, &rest);
+    for needle in [
+        "## val split",
+        "## test split",
+        "| cmflow | 2 |",
+        "| raflow | 2 |",
+        "| icp | 1 |",
+        "Paired differences",
+    ] {
+        assert!(report.contains(needle), "{needle}:\n{report}");
+    }
+    cmflow_study::write_study_report(&plan, &rest, &out).unwrap();
+    assert!(out.join("epe_test.png").is_file() && out.join("report.md").is_file());
+
+    // Another plan in the same folder is refused.
+    let mut other = smoke_plan(&store);
+    other.file.seeds = vec![7];
+    let err = run_study(&other, &out, &StudyOptions::default(), &|_| {}).unwrap_err();
+    assert!(err.to_string().contains("another plan"), "{err}");
+}
