@@ -232,6 +232,20 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     let icp = cmflow(&["baseline", "icp", "--store", store.to_str().unwrap()]);
     assert!(icp.status.success(), "{}", String::from_utf8_lossy(&icp.stderr));
     assert!(String::from_utf8_lossy(&icp.stdout).contains("| ICP |"));
+    // Graph Prior scores like the others; its flow is finite (the EPE parses as a number).
+    let gp = cmflow(&[
+        "baseline",
+        "graph-prior",
+        "--store",
+        store.to_str().unwrap(),
+        "--iterations",
+        "30",
+    ]);
+    let gp_out = String::from_utf8_lossy(&gp.stdout);
+    assert!(gp.status.success(), "{}", String::from_utf8_lossy(&gp.stderr));
+    let table = cmflow_eval::parse_markdown_table(&gp_out);
+    assert_eq!(table[1][0], "Graph Prior", "{gp_out}");
+    assert!(table[1][1].parse::<f64>().is_ok_and(f64::is_finite), "{gp_out}");
     let pictures = dir.path().join("viz");
     let drawn = cmflow(&[
         "viz",

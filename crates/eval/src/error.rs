@@ -51,6 +51,20 @@ pub enum EvalError {
     },
     #[error("ICP needs at least 3 points in each cloud, got {source_points} source and {target_points} target")]
     IcpTooFewPoints { source_points: usize, target_points: usize },
+    #[error("{method}: {cloud} point {index} is not finite")]
+    BaselineNonFinite {
+        method: &'static str,
+        cloud: &'static str,
+        index: usize,
+    },
+    #[error("{method}: bad configuration: {config}")]
+    BaselineConfig { method: &'static str, config: String },
+    #[error("{method} needs points in both clouds, got {source_points} source and {target_points} target")]
+    BaselineEmpty {
+        method: &'static str,
+        source_points: usize,
+        target_points: usize,
+    },
     #[error("ICP: {cloud} point {index} is not finite")]
     IcpNonFinite { cloud: &'static str, index: usize },
     #[error(

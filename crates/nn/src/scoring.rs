@@ -4,7 +4,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use cmflow_eval::{FrameMetrics, IcpConfig, Prediction, Summary};
+use cmflow_eval::{FrameMetrics, GraphPriorConfig, IcpConfig, Prediction, Summary};
 use cmflow_samples::Sample;
 
 use crate::error::NnError;
@@ -17,6 +17,8 @@ pub enum Method {
     Model { run: PathBuf, checkpoint: Option<PathBuf> },
     /// Point-to-point ICP between pc1 and pc2 (the paper's non-learned baseline).
     Icp(IcpConfig),
+    /// Graph Prior: per-pair optimisation of the flow (Chamfer + graph-Laplacian prior).
+    GraphPrior(GraphPriorConfig),
     /// The recorded ego motion as the flow of every point (what static accuracy can give).
     EgoOracle,
 }
@@ -64,6 +66,17 @@ pub fn score(method: &Method, samples: &[Sample], tick: &dyn Fn()) -> Result<Sco
                         sample: s.info.id.clone(),
                         message: e.to_string(),
                     })
+            })
+            .collect::<Result<_, _>>()?,
+        Method::GraphPrior(config) => samples
+            .iter()
+            .map(|s| {
+                tick();
+                cmflow_eval::graph_prior_baseline(s, config).map_err(|e| ScoreError::Predict {
+                    method: "Graph Prior",
+                    sample: s.info.id.clone(),
+                    message: e.to_string(),
+                })
             })
             .collect::<Result<_, _>>()?,
         Method::EgoOracle => samples

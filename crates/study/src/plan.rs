@@ -9,7 +9,7 @@
 //!
 //! [[config]]
 //! name = "cmflow"
-//! method = "cmflow"              # cmflow | cmflow-t | raflow | icp | ego-oracle
+//! method = "cmflow"              # cmflow | cmflow-t | raflow | icp | graph-prior | ego-oracle
 //! size = "small"                 # paper | small (default small)
 //! supervision = "o,l,c"          # none | o | o,l | o,c | o,l,c | gt (default: o,l,c; none for raflow)
 //! epochs = 16
@@ -162,6 +162,7 @@ fn resolve_config(c: &ConfigSpec, plan_seeds: &[u64]) -> Result<StudyConfig, Str
     let recipe = match c.method.as_str() {
         "icp" => Recipe::Baseline(Method::Icp(cmflow_eval::IcpConfig::default())),
         "ego-oracle" => Recipe::Baseline(Method::EgoOracle),
+        "graph-prior" => Recipe::Baseline(Method::GraphPrior(cmflow_eval::GraphPriorConfig::default())),
         model => {
             let model: ModelKind = model.parse()?;
             let supervision: Supervision = match &c.supervision {

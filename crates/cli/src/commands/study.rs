@@ -14,7 +14,7 @@ pub struct Args {
     /// The plan (TOML; `studies/smoke.toml`, `studies/paper.toml`).
     #[arg(long)]
     plan: PathBuf,
-    /// Study folder: runs/<config>/seed-<s>/, results.jsonl, report.md, epe_<split>.png. Rerun
+    /// Study folder: runs/CONFIG/seed-SEED/, results.jsonl, report.md, epe_SPLIT.png. Rerun
     /// the same command to continue an interrupted study.
     #[arg(long)]
     out: PathBuf,

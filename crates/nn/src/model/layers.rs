@@ -44,7 +44,7 @@ pub struct Rows<'a> {
 
 /// [`bn_train`] where, with `rows`, row `u` stands for `w[u]` identical rows of the full batch
 /// (the statistics are those of the full batch), followed by a ReLU when `then_relu`. On burn-flex it
-/// runs as one fused operation ([`super::fused`]); elsewhere composed from burn operations.
+/// runs as one fused operation (`model::fused`); elsewhere composed from burn operations.
 pub fn bn_train_rows(bn: &BatchNorm, x: Tensor<2>, rows: Option<Rows>, then_relu: bool) -> Tensor<2> {
     let [_, c] = x.dims();
     let host_rows = rows.map(|r| (r.host, r.total));

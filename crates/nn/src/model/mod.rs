@@ -257,7 +257,7 @@ pub fn slot_major(v: &[u32], k: usize) -> Vec<i64> {
 }
 
 impl NeighborTensors {
-    /// `nb` holds query-major lists (as [`crate::neighbors::NeighborSpec::compute`] returns
+    /// `nb` holds query-major lists (as `NeighborSpec::compute` returns
     /// them); `ks` the per-scale neighbour counts and `k_cost` the cost volume's.
     pub fn from_lists(nb: &crate::neighbors::BatchNeighbors, ks: &[usize], k_cost: usize, device: &Device) -> Self {
         let t = |v: &[u32], k: usize| {

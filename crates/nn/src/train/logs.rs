@@ -10,7 +10,7 @@ use crate::error::NnError;
 use crate::loss::LossValues;
 use crate::metrics::ValidationMetrics;
 
-/// The per-epoch log of a run folder (`RUN/metrics.jsonl`), as [`train`] writes it.
+/// The per-epoch log of a run folder (`RUN/metrics.jsonl`), as [`super::train`] writes it.
 pub fn read_metrics_log(run: &Path) -> Result<Vec<EpochLog>, NnError> {
     checkpoint::read_jsonl(&run.join(METRICS_LOG))
 }
