@@ -53,7 +53,12 @@ pub struct IcpResult {
 /// Fewest pairs that define a rotation.
 const MIN_PAIRS: usize = 3;
 
-fn to_vec3(cloud: &'static str, points: &[[f32; 3]]) -> Result<Vec<Vec3>, EvalError> {
+/// A baseline's input cloud in f64, refusing non-finite points by name.
+pub(crate) fn finite_points(
+    method: &'static str,
+    cloud: &'static str,
+    points: &[[f32; 3]],
+) -> Result<Vec<Vec3>, EvalError> {
     points
         .iter()
         .enumerate()
@@ -61,7 +66,7 @@ fn to_vec3(cloud: &'static str, points: &[[f32; 3]]) -> Result<Vec<Vec3>, EvalEr
             if p.iter().all(|v| v.is_finite()) {
                 Ok(Vec3::new(p[0].into(), p[1].into(), p[2].into()))
             } else {
-                Err(EvalError::IcpNonFinite { cloud, index })
+                Err(EvalError::BaselineNonFinite { method, cloud, index })
             }
         })
         .collect()
@@ -112,7 +117,10 @@ pub fn icp(source: &[[f32; 3]], target: &[[f32; 3]], config: &IcpConfig) -> Resu
             target_points: target.len(),
         });
     }
-    let (src, dst) = (to_vec3("source", source)?, to_vec3("target", target)?);
+    let (src, dst) = (
+        finite_points("ICP", "source", source)?,
+        finite_points("ICP", "target", target)?,
+    );
     let index = PointIndex::new(&dst)?;
     let mut t = Transform3::identity();
     let (mut iterations, mut converged) = (0, false);
@@ -223,7 +231,8 @@ mod tests {
         let bad = [[0.0, 0.0, 0.0], [f32::NAN, 0.0, 0.0], [0.0, 1.0, 0.0]];
         assert!(matches!(
             icp(&bad, &three, &c),
-            Err(EvalError::IcpNonFinite {
+            Err(EvalError::BaselineNonFinite {
+                method: "ICP",
                 cloud: "source",
                 index: 1
             })

@@ -65,8 +65,6 @@ pub enum EvalError {
         source_points: usize,
         target_points: usize,
     },
-    #[error("ICP: {cloud} point {index} is not finite")]
-    IcpNonFinite { cloud: &'static str, index: usize },
     #[error(
         "ICP: only {inliers} source point(s) have a target within {max_distance_m} m at the start; the clouds do not overlap"
     )]

@@ -72,21 +72,7 @@ struct Edge {
 }
 
 fn to_vec3(cloud: &'static str, points: &[[f32; 3]]) -> Result<Vec<Vec3>, EvalError> {
-    points
-        .iter()
-        .enumerate()
-        .map(|(index, p)| {
-            if p.iter().all(|v| v.is_finite()) {
-                Ok(Vec3::new(p[0].into(), p[1].into(), p[2].into()))
-            } else {
-                Err(EvalError::BaselineNonFinite {
-                    method: "Graph Prior",
-                    cloud,
-                    index,
-                })
-            }
-        })
-        .collect()
+    crate::baseline::finite_points("Graph Prior", cloud, points)
 }
 
 fn graph(src: &[Vec3], k: usize, sigma: f64) -> Result<Vec<Edge>, EvalError> {
