@@ -7,9 +7,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use cmflow_eval::{Summary, TrajectoryMetrics};
-use cmflow_nn::error::NnError;
 use cmflow_nn::scoring::{Method, score};
-use cmflow_nn::train::{TrainOptions, TrainProgress, train_with_options};
+use cmflow_nn::train::{TrainProgress, train_or_resume};
 use cmflow_samples::{Sample, SampleStore};
 use cmflow_vod::Split;
 use serde::{Deserialize, Serialize};
@@ -186,7 +185,11 @@ fn run_one(
                 ..(**base).clone()
             };
             let run = run_dir(out, &config.name, seed);
-            let report = train_resumably(&cfg, &plan.store, &run, progress)?;
+            let on_train = |p| progress(StudyProgress::Training(p));
+            let report = train_or_resume(&cfg, &plan.store, &run, &on_train).map_err(|e| StudyError::Train {
+                run: run.clone(),
+                message: e.to_string(),
+            })?;
             (
                 Method::Model { run, checkpoint: None },
                 report.best_epoch,
@@ -225,27 +228,4 @@ fn run_one(
         });
     }
     Ok(rows)
-}
-
-/// Trains `cfg` into `run`, continuing an interrupted training of the same config.
-fn train_resumably(
-    cfg: &cmflow_nn::train::TrainConfig,
-    store: &Path,
-    run: &Path,
-    progress: &(dyn Fn(StudyProgress) + Sync),
-) -> Result<cmflow_nn::train::TrainReport, StudyError> {
-    let on_train = |p| progress(StudyProgress::Training(p));
-    let resumable = run.join("train_state.json").is_file();
-    let mut report = train_with_options(cfg, store, run, &TrainOptions { resume: resumable }, &on_train);
-    if resumable && matches!(report, Err(NnError::Resume(_))) {
-        tracing::warn!(
-            "{}: cannot resume (another config or a damaged state); training afresh",
-            run.display()
-        );
-        report = train_with_options(cfg, store, run, &TrainOptions::default(), &on_train);
-    }
-    report.map_err(|e| StudyError::Train {
-        run: run.to_owned(),
-        message: e.to_string(),
-    })
 }

@@ -8,9 +8,8 @@ use std::time::Instant;
 
 use anyhow::Context;
 
-use cmflow_nn::error::NnError;
 use cmflow_nn::loss::Supervision;
-use cmflow_nn::train::{EpochLog, TrainConfig, TrainOptions, train_with_options};
+use cmflow_nn::train::{EpochLog, TrainConfig, train_or_resume};
 use cmflow_nn::{ModelKind, SizePreset};
 use cmflow_samples::{FlowSource, PrepareConfig, PrepareError, PrepareOptions, PrepareReport, Sample, TrackSource};
 use cmflow_sim::{Preset, SimSummary};
@@ -126,12 +125,7 @@ fn train_once(name: &str, cfg: &TrainConfig, store: &Path, run: &Path) -> anyhow
     let printer = super::train::EpochPrinter::new(name);
     let on_progress = |event| printer.handle(event);
     // An interrupted run of the same configuration continues where it stopped.
-    let resumable = run.join("train_state.json").is_file();
-    let mut report = train_with_options(cfg, store, run, &TrainOptions { resume: resumable }, &on_progress);
-    if resumable && let Err(NnError::Resume(why)) = &report {
-        println!("  not resuming ({why}); training afresh");
-        report = train_with_options(cfg, store, run, &TrainOptions::default(), &on_progress);
-    }
+    let report = train_or_resume(cfg, store, run, &on_progress);
     logging::clear_progress();
     Ok(report.with_context(|| format!("train {name}"))?.epochs)
 }

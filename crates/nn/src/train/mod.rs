@@ -75,6 +75,27 @@ pub fn train(
     train_with_options(cfg, store, out, &TrainOptions::default(), progress)
 }
 
+/// [`train`] that continues an interrupted run of the same config in `out` (the
+/// `train_state.json` an earlier call left after each epoch). A state that cannot be resumed
+/// (another config, a damaged file) is logged and the run starts afresh; the result is the
+/// same as one uninterrupted run either way (CPU).
+pub fn train_or_resume(
+    cfg: &TrainConfig,
+    store: &Path,
+    out: &Path,
+    progress: &(dyn Fn(TrainProgress) + Sync),
+) -> Result<TrainReport, NnError> {
+    let resumable = out.join(STATE_FILE).is_file();
+    let report = train_with_options(cfg, store, out, &TrainOptions { resume: resumable }, progress);
+    match report {
+        Err(NnError::Resume(why)) if resumable => {
+            tracing::warn!("{}: not resuming ({why}); training afresh", out.display());
+            train_with_options(cfg, store, out, &TrainOptions::default(), progress)
+        }
+        other => other,
+    }
+}
+
 /// [`train`] with [`TrainOptions`] (resuming).
 pub fn train_with_options(
     cfg: &TrainConfig,
