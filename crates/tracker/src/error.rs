@@ -27,6 +27,9 @@ pub enum TrackerError {
     /// Inputs that do not fit together (for example, fewer poses than frames).
     #[error("{0}")]
     Input(String),
+    /// Tracker settings that make no sense (names the `TrackerConfig` table).
+    #[error("invalid tracker configuration: {0}")]
+    Config(String),
 }
 
 impl TrackerError {

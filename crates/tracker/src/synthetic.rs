@@ -194,3 +194,89 @@ pub fn detection_sequence(objects: usize, frames: usize, noise: f64, seed: u64) 
         })
         .collect()
 }
+
+/// A detection sequence with the true object behind every detection.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct LabelledSequence {
+    pub frames: Vec<Vec<Detection>>,
+    /// `truth[k][i]`: the object that `frames[k][i]` sees.
+    pub truth: Vec<Vec<usize>>,
+}
+
+/// A pedestrian of 0.7 × 0.6 × 1.7 m standing at `(x, z)` (camera coordinates), heading along x.
+fn pedestrian_at(x: f64, z: f64, score: f64) -> Detection {
+    Detection {
+        class: ObjectClass::Pedestrian,
+        camera_box: CameraBox {
+            h: 1.7,
+            w: 0.6,
+            l: 0.7,
+            location: Vec3::new(x, 1.6, z),
+            rotation_y: 0.0,
+        },
+        score,
+    }
+}
+
+/// Whether someone in `others` hides the object at `at` from a sensor at the origin: nearer
+/// by more than 0.3 m and within 0.3 m of its line of sight (a person's half width).
+fn hidden(at: (f64, f64), mut others: impl Iterator<Item = (f64, f64)>) -> bool {
+    let (range, bearing) = (at.0.hypot(at.1), at.0.atan2(at.1));
+    others.any(|(x, z)| x.hypot(z) < range - 0.3 && (x.atan2(z) - bearing).abs() * range < 0.3)
+}
+
+/// A crowd on a zebra crossing 8 m ahead of a waiting car: two lanes 0.8 m apart, three
+/// people in each, about 1.2 m apart, the near lane walking right and the far lane left at
+/// 1.4 m/s (10 frames/s). People in one lane hide those in the other as they pass, for a few
+/// frames at a time, as a LiDAR sees them; detected boxes jitter by ±5 cm.
+pub fn zebra_crossing(frames: usize, seed: u64) -> LabelledSequence {
+    let mut rng = SplitMix(seed);
+    let walkers: Vec<(f64, f64, f64)> = (0..6)
+        .map(|i| {
+            let (lane, place) = (i / 3, (i % 3) as f64);
+            let direction = if lane == 0 { 1.0 } else { -1.0 };
+            let x0 = -direction * (4.0 + 1.2 * place) + rng.uniform(-0.2, 0.2);
+            let speed = 0.14 * rng.uniform(0.97, 1.03);
+            (x0, 8.0 + 0.8 * lane as f64, direction * speed)
+        })
+        .collect();
+    let mut out = LabelledSequence::default();
+    for k in 0..frames {
+        let at: Vec<(f64, f64)> = walkers.iter().map(|&(x0, z, v)| (x0 + v * k as f64, z)).collect();
+        let (mut dets, mut truth) = (Vec::new(), Vec::new());
+        for (i, &p) in at.iter().enumerate() {
+            let others = at.iter().enumerate().filter(|&(j, _)| j != i).map(|(_, &q)| q);
+            if hidden(p, others) {
+                continue;
+            }
+            let (x, z) = (p.0 + rng.uniform(-0.05, 0.05), p.1 + rng.uniform(-0.05, 0.05));
+            dets.push(pedestrian_at(x, z, rng.uniform(0.3, 1.0)));
+            truth.push(i);
+        }
+        out.frames.push(dets);
+        out.truth.push(truth);
+    }
+    out
+}
+
+/// One cyclist (1.8 × 0.6 × 1.7 m) crossing 30 m ahead at 5 m/s while the camera drives
+/// towards it at 15 m/s, in camera coordinates (no poses): its box moves 1.58 m per frame,
+/// 1.5 m of it across the box's 0.6 m width, so consecutive boxes do not overlap.
+pub fn fast_crossing_cyclist(frames: usize) -> Vec<Vec<Detection>> {
+    (0..frames)
+        .map(|k| {
+            let k = k as f64;
+            vec![Detection {
+                class: ObjectClass::Cyclist,
+                camera_box: CameraBox {
+                    h: 1.7,
+                    w: 0.6,
+                    l: 1.8,
+                    location: Vec3::new(-8.0 + 0.5 * k, 1.6, 30.0 - 1.5 * k),
+                    rotation_y: 0.0,
+                },
+                score: 0.8,
+            }]
+        })
+        .collect()
+}

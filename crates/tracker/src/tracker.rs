@@ -1,62 +1,16 @@
-//! The AB3DMOT-style tracker: predict, associate, update, birth and death.
+//! The AB3DMOT-style tracker: predict, associate, update, birth and death, with one set of
+//! tracks per class, each following its class's setting ([`TrackerConfig`]).
 
+use std::collections::BTreeMap;
 use std::f64::consts::{FRAC_PI_2, PI};
 
 use cmflow_geometry::{CameraBox, Transform3, Vec3};
 use cmflow_vod::ObjectClass;
-use serde::{Deserialize, Serialize};
 
-use crate::association::associate;
+use crate::config::{ClassTrackerConfig, TrackerConfig};
 use crate::detection::{Detection, TrackedBox, transform_camera_box, wrap_angle};
 use crate::error::{Result, TrackerError};
-use crate::iou::{giou_3d, iou_3d};
 use crate::kalman::{ConstantVelocityKalman, KalmanConfig, Measurement, YAW};
-
-/// How a predicted track and a detection are compared.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum AssociationMetric {
-    /// 3D IoU in [0, 1] (AB3DMOT v1).
-    Iou3d,
-    /// 3D generalised IoU in [−1, 1] (AB3DMOT v2).
-    Giou3d,
-}
-
-/// Tracker parameters. Defaults follow AB3DMOT on KITTI: GIoU with threshold −0.2
-/// (AB3DMOT v2's Car setting; v1 used 3D IoU ≥ 0.01), `min_hits = 3`, `max_age = 2`,
-/// class-aware association (AB3DMOT runs one tracker per class).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
-pub struct TrackerConfig {
-    pub metric: AssociationMetric,
-    /// A detection may update a track only when the metric is at least this.
-    pub threshold: f64,
-    /// A track is reported once it has been matched this many times (its birth detection
-    /// counts as one). During the first `min_hits` frames of a sequence every updated track
-    /// is reported, as in AB3DMOT, so a sequence's start is not lost.
-    pub min_hits: u32,
-    /// A track dies after this many consecutive frames without a detection.
-    pub max_age: u32,
-    /// Only associate detections with tracks of the same class.
-    pub class_aware: bool,
-    /// The first track id handed out (AB3DMOT counts from 1).
-    pub first_id: u64,
-    pub kalman: KalmanConfig,
-}
-
-impl Default for TrackerConfig {
-    fn default() -> Self {
-        Self {
-            metric: AssociationMetric::Giou3d,
-            threshold: -0.2,
-            min_hits: 3,
-            max_age: 2,
-            class_aware: true,
-            first_id: 1,
-            kalman: KalmanConfig::default(),
-        }
-    }
-}
 
 #[derive(Clone, Debug)]
 struct Track {
@@ -67,6 +21,8 @@ struct Track {
     /// Consecutive frames without a matched detection (AB3DMOT's `time_since_update`).
     misses: u32,
     confirmed: bool,
+    /// The score of the detection that last updated the track: what AB3DMOT reports as a
+    /// track's confidence (its `trk.info`, replaced at every update).
     score: f64,
 }
 
@@ -85,6 +41,34 @@ impl Track {
             h: x[6].max(0.0),
         }
     }
+
+    /// Corrects the filter with a matched detection's box (in the tracking frame).
+    fn correct(&mut self, b: &CameraBox, score: f64, kalman: &KalmanConfig) {
+        let mut z = measurement_of(b);
+        z[YAW] = align_yaw(z[YAW], self.filter.x[YAW]);
+        self.filter.update(&z, kalman);
+        self.hits += 1;
+        self.misses = 0;
+        self.score = score;
+    }
+
+    /// The track as reported: box and velocity back in the current camera frame when the
+    /// tracker works in a world frame.
+    fn reported(&self, camera_from_reference: Option<&Transform3>) -> TrackedBox {
+        let b = self.camera_box();
+        let v = Vec3::new(self.filter.x[7], self.filter.x[8], self.filter.x[9]);
+        let (camera_box, velocity) = match camera_from_reference {
+            Some(t) => (transform_camera_box(&b, t), t.apply_vector(&v)),
+            None => (b, v),
+        };
+        TrackedBox {
+            id: self.id,
+            class: self.class.clone(),
+            camera_box,
+            score: self.score,
+            velocity,
+        }
+    }
 }
 
 /// Makes the measured yaw agree with the predicted one up to ±90° by flipping it by π when
@@ -100,11 +84,88 @@ pub fn align_yaw(measured: f64, predicted: f64) -> f64 {
     predicted + diff
 }
 
-/// A multi-object tracker over one sequence.
+/// One frame's usable detections and their boxes in the tracking frame.
+struct FrameBoxes<'a> {
+    detections: Vec<&'a Detection>,
+    boxes: Vec<CameraBox>,
+}
+
+/// The tracks of one class and the setting they follow. AB3DMOT runs a separate tracker per
+/// class; here the classes share the frame count, the ego-motion reference and the id
+/// counter, so one sequence's ids stay unique over all classes.
+#[derive(Clone, Debug)]
+struct ClassTracks {
+    setting: ClassTrackerConfig,
+    tracks: Vec<Track>,
+}
+
+impl ClassTracks {
+    fn new(setting: &ClassTrackerConfig) -> Self {
+        Self {
+            setting: setting.clone(),
+            tracks: Vec::new(),
+        }
+    }
+
+    /// Predicts, associates the detections `indices` of `frame` with the predictions and
+    /// corrects the matched tracks; returns the indices left for new tracks.
+    fn associate_and_update(&mut self, indices: &[usize], frame: &FrameBoxes, kalman: &KalmanConfig) -> Vec<usize> {
+        for track in &mut self.tracks {
+            track.filter.predict(kalman);
+        }
+        let similarity = self.similarity(indices, &frame.boxes);
+        let s = &self.setting;
+        let floor = s.metric.floor(s.threshold);
+        let assignment = s
+            .matching
+            .associate(&similarity, self.tracks.len(), indices.len(), floor);
+        for &(t, j) in &assignment.matches {
+            let d = indices[j];
+            self.tracks[t].correct(&frame.boxes[d], frame.detections[d].score, kalman);
+        }
+        for &t in &assignment.unmatched_tracks {
+            self.tracks[t].misses += 1;
+        }
+        assignment.unmatched_detections.iter().map(|&j| indices[j]).collect()
+    }
+
+    /// Row-major `tracks × detections` affinities, −∞ where the threshold forbids a pair.
+    fn similarity(&self, indices: &[usize], boxes: &[CameraBox]) -> Vec<f64> {
+        let (metric, threshold) = (self.setting.metric, self.setting.threshold);
+        let mut out = Vec::with_capacity(self.tracks.len() * indices.len());
+        for track in &self.tracks {
+            let predicted = track.camera_box();
+            out.extend(
+                indices
+                    .iter()
+                    .map(|&d| metric.gated_affinity(&predicted, &boxes[d], threshold)),
+            );
+        }
+        out
+    }
+
+    /// Ends tracks missed `max_age` times in a row and reports the confirmed ones that a
+    /// detection updated in this frame (every updated one during the warm-up frames).
+    fn report(&mut self, frame_count: u64, camera_from_reference: Option<&Transform3>, out: &mut Vec<TrackedBox>) {
+        let max_age = self.setting.max_age.max(1);
+        let min_hits = self.setting.min_hits;
+        self.tracks.retain(|t| t.misses < max_age);
+        let warm_up = frame_count <= u64::from(min_hits);
+        for track in &mut self.tracks {
+            track.confirmed |= track.hits >= min_hits;
+            if track.misses == 0 && (track.confirmed || warm_up) {
+                out.push(track.reported(camera_from_reference));
+            }
+        }
+    }
+}
+
+/// A multi-object tracker over one sequence, one set of tracks per class.
 #[derive(Clone, Debug)]
 pub struct Tracker {
     config: TrackerConfig,
-    tracks: Vec<Track>,
+    /// By class name (one entry, `""`, when not class-aware); ordered, so runs repeat.
+    classes: BTreeMap<String, ClassTracks>,
     next_id: u64,
     frame_count: u64,
     /// `world_from_camera` of the first frame that came with a pose; tracks live in that
@@ -116,11 +177,13 @@ pub struct Tracker {
 }
 
 impl Tracker {
+    /// A tracker with these settings; see [`TrackerConfig::validate`] (a nonsensical
+    /// threshold simply admits no pair).
     pub fn new(config: TrackerConfig) -> Self {
         let next_id = config.first_id;
         Self {
             config,
-            tracks: Vec::new(),
+            classes: BTreeMap::new(),
             next_id,
             frame_count: 0,
             reference_from_world: None,
@@ -133,9 +196,9 @@ impl Tracker {
         &self.config
     }
 
-    /// Tracks alive now, confirmed or not.
+    /// Tracks alive now, confirmed or not, over all classes.
     pub fn live_tracks(&self) -> usize {
-        self.tracks.len()
+        self.classes.values().map(|c| c.tracks.len()).sum()
     }
 
     /// Detections with non-finite numbers or negative sizes passed to [`Self::update`].
@@ -146,10 +209,36 @@ impl Tracker {
     /// Processes one frame. `world_from_camera` is the camera pose of this frame in any
     /// fixed world frame (VoD's `odom_from_camera`); with it, tracks are predicted in the
     /// world so the ego vehicle's motion does not look like object motion. A frame without
-    /// a pose reuses the previous frame's pose. Returns the confirmed tracks that a detection
-    /// updated in this frame, in this frame's camera coordinates, sorted by id.
+    /// a pose reuses the previous frame's pose. Each class is associated with its own
+    /// setting. Returns the confirmed tracks that a detection updated in this frame, in this
+    /// frame's camera coordinates, sorted by id.
     pub fn update(&mut self, detections: &[Detection], world_from_camera: Option<&Transform3>) -> Vec<TrackedBox> {
         self.frame_count += 1;
+        let reference_from_camera = self.reference_from_camera(world_from_camera);
+        let frame = self.frame_boxes(detections, reference_from_camera.as_ref());
+        let by_class = self.group_by_class(&frame.detections);
+        let mut births = Vec::new();
+        for (key, group) in &mut self.classes {
+            let indices = by_class.get(key.as_str()).map_or(&[][..], Vec::as_slice);
+            births.extend(group.associate_and_update(indices, &frame, &self.config.kalman));
+        }
+        // Detection order, so ids are handed out as one tracker over all classes would.
+        births.sort_unstable();
+        for d in births {
+            self.start_track(frame.detections[d], &frame.boxes[d]);
+        }
+        let camera_from_reference = reference_from_camera.map(|t| t.inverse());
+        let mut out = Vec::new();
+        for group in self.classes.values_mut() {
+            group.report(self.frame_count, camera_from_reference.as_ref(), &mut out);
+        }
+        out.sort_by_key(|t| t.id);
+        out
+    }
+
+    /// This frame's `reference_from_camera`, or `None` while no frame has had a pose (then
+    /// tracking happens in camera coordinates).
+    fn reference_from_camera(&mut self, world_from_camera: Option<&Transform3>) -> Option<Transform3> {
         let reference_from_camera = match world_from_camera {
             Some(world_from_camera) => {
                 let reference_from_world = *self
@@ -160,116 +249,91 @@ impl Tracker {
             None => self.last_reference_from_camera,
         };
         self.last_reference_from_camera = reference_from_camera;
-        let ego = world_from_camera.is_some() || self.reference_from_world.is_some();
+        self.reference_from_world.is_some().then_some(reference_from_camera)
+    }
 
+    /// Drops (and counts) invalid detections and expresses the others in the tracking frame.
+    fn frame_boxes<'a>(
+        &mut self,
+        detections: &'a [Detection],
+        reference_from_camera: Option<&Transform3>,
+    ) -> FrameBoxes<'a> {
         let valid: Vec<&Detection> = detections.iter().filter(|d| d.is_valid()).collect();
         if valid.len() < detections.len() {
             let dropped = detections.len() - valid.len();
             self.dropped_invalid += dropped;
             tracing::warn!("dropped {dropped} detections with non-finite or negative values");
         }
-        let boxes: Vec<CameraBox> = valid
+        let boxes = valid
             .iter()
-            .map(|d| {
-                if ego {
-                    transform_camera_box(&d.camera_box, &reference_from_camera)
-                } else {
-                    d.camera_box
-                }
+            .map(|d| match reference_from_camera {
+                Some(t) => transform_camera_box(&d.camera_box, t),
+                None => d.camera_box,
             })
             .collect();
-
-        for track in &mut self.tracks {
-            track.filter.predict(&self.config.kalman);
+        FrameBoxes {
+            detections: valid,
+            boxes,
         }
-        let predicted: Vec<CameraBox> = self.tracks.iter().map(Track::camera_box).collect();
-        let similarity = self.similarity(&predicted, &valid, &boxes);
-        let assignment = associate(&similarity, self.tracks.len(), boxes.len(), self.config.threshold);
-
-        for &(t, d) in &assignment.matches {
-            let track = &mut self.tracks[t];
-            let mut z = measurement_of(&boxes[d]);
-            z[YAW] = align_yaw(z[YAW], track.filter.x[YAW]);
-            track.filter.update(&z, &self.config.kalman);
-            track.hits += 1;
-            track.misses = 0;
-            track.score = valid[d].score;
-        }
-        for &t in &assignment.unmatched_tracks {
-            self.tracks[t].misses += 1;
-        }
-        for &d in &assignment.unmatched_detections {
-            self.tracks.push(Track {
-                id: self.next_id,
-                class: valid[d].class.clone(),
-                filter: ConstantVelocityKalman::new(&measurement_of(&boxes[d]), &self.config.kalman),
-                hits: 1,
-                misses: 0,
-                confirmed: false,
-                score: valid[d].score,
-            });
-            self.next_id += 1;
-        }
-
-        let max_age = self.config.max_age.max(1);
-        self.tracks.retain(|t| t.misses < max_age);
-        let warm_up = self.frame_count <= u64::from(self.config.min_hits);
-        let camera_from_reference = reference_from_camera.inverse();
-        let mut out = Vec::new();
-        for track in &mut self.tracks {
-            if track.hits >= self.config.min_hits {
-                track.confirmed = true;
-            }
-            if track.misses == 0 && (track.confirmed || warm_up) {
-                let b = track.camera_box();
-                let v = Vec3::new(track.filter.x[7], track.filter.x[8], track.filter.x[9]);
-                let (camera_box, velocity) = if ego {
-                    (
-                        transform_camera_box(&b, &camera_from_reference),
-                        camera_from_reference.apply_vector(&v),
-                    )
-                } else {
-                    (b, v)
-                };
-                out.push(TrackedBox {
-                    id: track.id,
-                    class: track.class.clone(),
-                    camera_box,
-                    score: track.score,
-                    velocity,
-                });
-            }
-        }
-        out.sort_by_key(|t| t.id);
-        out
     }
 
-    /// Row-major `tracks × detections` similarity; −∞ where classes differ (class-aware).
-    fn similarity(&self, predicted: &[CameraBox], detections: &[&Detection], boxes: &[CameraBox]) -> Vec<f64> {
-        let mut out = Vec::with_capacity(predicted.len() * boxes.len());
-        for (track, p) in self.tracks.iter().zip(predicted) {
-            for (d, b) in detections.iter().zip(boxes) {
-                if self.config.class_aware && track.class != d.class {
-                    out.push(f64::NEG_INFINITY);
-                    continue;
-                }
-                out.push(match self.config.metric {
-                    AssociationMetric::Iou3d => iou_3d(p, b),
-                    AssociationMetric::Giou3d => giou_3d(p, b),
-                });
-            }
+    /// The detections of each class (by index into `detections`), making the track set of
+    /// a class seen for the first time.
+    fn group_by_class<'d>(&mut self, detections: &[&'d Detection]) -> BTreeMap<&'d str, Vec<usize>> {
+        let mut by_class: BTreeMap<&str, Vec<usize>> = BTreeMap::new();
+        for (i, d) in detections.iter().enumerate() {
+            let key = self.class_key(&d.class);
+            self.ensure_class(key, &d.class);
+            by_class.entry(key).or_default().push(i);
         }
-        out
+        by_class
+    }
+
+    /// The track set a class belongs to: its own name, or one set for all when not
+    /// class-aware.
+    fn class_key<'c>(&self, class: &'c ObjectClass) -> &'c str {
+        if self.config.class_aware { class.name() } else { "" }
+    }
+
+    /// Makes the track set of `key` when `class` is seen for the first time, with the
+    /// setting the class selects.
+    fn ensure_class(&mut self, key: &str, class: &ObjectClass) {
+        if !self.classes.contains_key(key) {
+            let group = ClassTracks::new(self.config.for_class(class));
+            self.classes.insert(key.to_owned(), group);
+        }
+    }
+
+    fn start_track(&mut self, detection: &Detection, b: &CameraBox) {
+        let track = Track {
+            id: self.next_id,
+            class: detection.class.clone(),
+            filter: ConstantVelocityKalman::new(&measurement_of(b), &self.config.kalman),
+            hits: 1,
+            misses: 0,
+            confirmed: false,
+            score: detection.score,
+        };
+        self.next_id += 1;
+        let key = self.class_key(&detection.class).to_owned();
+        let config = &self.config;
+        let group = self
+            .classes
+            .entry(key)
+            .or_insert_with(|| ClassTracks::new(config.for_class(&detection.class)));
+        group.tracks.push(track);
     }
 }
 
 /// Tracks a whole sequence: `frames[k]` are the detections of frame k and, when given,
-/// `world_from_camera[k]` its camera pose. Returns the tracked boxes of every frame.
+/// `world_from_camera[k]` its camera pose. Checks the config first. Returns the tracked
+/// boxes of every frame.
 pub fn track_sequence(
     frames: &[Vec<Detection>],
     world_from_camera: Option<&[Transform3]>,
     config: &TrackerConfig,
 ) -> Result<Vec<Vec<TrackedBox>>> {
+    config.validate()?;
     if let Some(poses) = world_from_camera
         && poses.len() != frames.len()
     {
@@ -291,6 +355,7 @@ pub fn track_sequence(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::affinity::AssociationMetric;
 
     fn car(x: f64, z: f64, ry: f64) -> Detection {
         Detection {
@@ -346,7 +411,7 @@ mod tests {
     #[test]
     fn track_survives_one_miss_and_dies_after_max_age() {
         let config = TrackerConfig::default();
-        assert_eq!(config.max_age, 2);
+        assert_eq!(config.for_class(&ObjectClass::Car).max_age, 2);
         let mut tracker = Tracker::new(config);
         let at = |k: usize| car(0.0, 10.0 + 0.5 * k as f64, 0.0);
         for k in 0..6 {
@@ -454,11 +519,11 @@ mod tests {
         assert_eq!(tracker.dropped_invalid(), 2);
 
         // IoU metric: a far detection cannot match.
-        let iou = TrackerConfig {
+        let iou = TrackerConfig::single(ClassTrackerConfig {
             metric: AssociationMetric::Iou3d,
             threshold: 0.01,
-            ..TrackerConfig::default()
-        };
+            ..ClassTrackerConfig::car()
+        });
         let mut tracker = Tracker::new(iou);
         tracker.update(&[car(0.0, 10.0, 0.0)], None);
         let out = tracker.update(&[car(6.0, 10.0, 0.0)], None);
