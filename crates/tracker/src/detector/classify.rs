@@ -27,7 +27,9 @@ pub fn default_priors() -> Vec<SizePrior> {
         },
         SizePrior {
             class: "Pedestrian".into(),
-            min: [0.15, 0.15, 1.0],
+            // No lower bound on the footprint: beyond 30 m a person is a few columns of
+            // points, a sheet with no measurable depth.
+            min: [0.0, 0.0, 1.0],
             max: [1.2, 1.0, 2.1],
             mean: [0.6, 0.5, 1.7],
             sigma: [0.3, 0.25, 0.2],
@@ -42,10 +44,17 @@ pub fn default_priors() -> Vec<SizePrior> {
     ]
 }
 
-/// How typical a size is for a prior, in (0, 1]: a Gaussian on the size differences.
+/// How typical a size is for a prior, in (0, 1]: a Gaussian on the size differences. A
+/// LiDAR sees part of an object's footprint but never more than all of it, so a footprint
+/// side shorter than typical is not held against the class (a distant pedestrian is a sheet
+/// of points with no depth); the height, ground to top, is seen whole.
 fn size_fit(size: &[f64; 3], prior: &SizePrior) -> f64 {
     let z2: f64 = (0..3)
-        .map(|k| ((size[k] - prior.mean[k]) / prior.sigma[k].max(1e-3)).powi(2))
+        .map(|k| {
+            let d = size[k] - prior.mean[k];
+            let d = if k < 2 { d.max(0.0) } else { d };
+            (d / prior.sigma[k].max(1e-3)).powi(2)
+        })
         .sum();
     (-0.5 * z2).exp()
 }

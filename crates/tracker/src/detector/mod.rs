@@ -9,7 +9,10 @@ mod classify;
 mod cluster;
 mod fit;
 mod ground;
+mod partial;
 mod voxel;
+
+use std::collections::HashSet;
 
 use cmflow_geometry::{Calibration, Mat3, OrientedBox, Vec3, rot_z};
 use cmflow_vod::{LidarPoint, ObjectClass};
@@ -39,6 +42,18 @@ pub struct DetectorConfig {
     pub ground: GroundConfig,
     /// Points higher than this above the ground (trees, bridges) are ignored.
     pub max_height_above_ground: f64,
+    /// Points in a bird's-eye cell (of `tall_cell_size`) where something stands on the
+    /// ground (a point below 1 m) and also reaches from `tall_structure_height` up to 0.7 m
+    /// higher belong to a wall, pole or trunk, none of them an object: they are dropped
+    /// before clustering, so that a pedestrian walking past a façade or a tree is not merged
+    /// into it (and discarded with it). 0 keeps every point.
+    pub tall_structure_height: f64,
+    pub tall_cell_size: f64,
+    /// Margin added to every side and the top of a fitted box, metres (default 0.2: the
+    /// points are on the object's surfaces, annotated boxes enclose them with some room,
+    /// and radar points, whose elevation is uncertain by a few tenths of a metre at 30 m,
+    /// must fall inside the box of their object).
+    pub box_margin: f64,
     /// Voxel edge for downsampling before clustering.
     pub voxel_size: f64,
     /// Largest gap between two points of one object.
@@ -64,6 +79,9 @@ impl Default for DetectorConfig {
             image_height: 1216,
             ground: GroundConfig::default(),
             max_height_above_ground: 3.0,
+            tall_structure_height: 2.1,
+            tall_cell_size: 0.2,
+            box_margin: 0.2,
             voxel_size: 0.15,
             cluster_tolerance: 0.5,
             min_cluster_voxels: 6,
@@ -123,11 +141,14 @@ fn detect_in(points: &[Vec3], config: &DetectorConfig) -> Vec<LidarObject> {
         return Vec::new();
     }
     let ground = ground_of(points, &config.ground);
+    let tall = tall_cells(points, &ground, config);
     let obstacles: Vec<Vec3> = points
         .par_iter()
         .filter(|p| {
             let h = ground.height_of(p);
-            h > config.ground.clearance && h <= config.max_height_above_ground
+            h > config.ground.clearance
+                && h <= config.max_height_above_ground
+                && !tall.contains(&cell_of(p, config.tall_cell_size))
         })
         .copied()
         .collect();
@@ -151,7 +172,7 @@ fn detect_in(points: &[Vec3], config: &DetectorConfig) -> Vec<LidarObject> {
         .par_iter()
         .filter_map(|members| {
             let bev: Vec<[f64; 2]> = members.iter().map(|&i| [centroids[i].x, centroids[i].y]).collect();
-            let rect = fit_rectangle(&bev, angle_step)?;
+            let mut rect = fit_rectangle(&bev, angle_step)?;
             let top = members
                 .iter()
                 .map(|&i| centroids[i].z)
@@ -161,8 +182,41 @@ fn detect_in(points: &[Vec3], config: &DetectorConfig) -> Vec<LidarObject> {
             // ground plane under the box, not the lowest point.
             let bottom = ground.z_at(rect.centre[0], rect.centre[1]);
             let height = top - bottom;
-            let size = [rect.length, rect.width, height];
-            let (class, score) = classify(&size, members.len(), config.support_half, &config.classes)?;
+            let car = config.classes.iter().find(|p| p.class == "Car");
+            let face: Vec<[f64; 2]> = members
+                .iter()
+                .map(|&i| {
+                    [
+                        partial::along(&rect, bev_of(&centroids[i])),
+                        ground.height_of(&centroids[i]),
+                    ]
+                })
+                .collect();
+            let (class, score) = match car {
+                Some(prior) if partial::is_car_face(&rect, &face, [prior.min[1], prior.max[1]]) => {
+                    rect = partial::face_to_car(&rect);
+                    let completed = [rect.length.max(prior.mean[0]), rect.width, height];
+                    classify(
+                        &completed,
+                        members.len(),
+                        config.support_half,
+                        std::slice::from_ref(prior),
+                    )?
+                }
+                _ => classify(
+                    &[rect.length, rect.width, height],
+                    members.len(),
+                    config.support_half,
+                    &config.classes,
+                )?,
+            };
+            if let (ObjectClass::Car, Some(prior)) = (&class, car) {
+                rect = partial::complete_partial_view(&rect, prior);
+            }
+            // Boxes as annotators draw them: a little looser than the surfaces (centroids of
+            // surface points), on every side and above the top.
+            let m = config.box_margin;
+            let (height, size) = (height + m, [rect.length + 2.0 * m, rect.width + 2.0 * m, height + m]);
             if score < config.min_score {
                 return None;
             }
@@ -183,6 +237,41 @@ fn detect_in(points: &[Vec3], config: &DetectorConfig) -> Vec<LidarObject> {
             })
         })
         .collect()
+}
+
+/// The bird's-eye cells holding a structure that stands on the ground and rises above
+/// `tall_structure_height` (see [`DetectorConfig::tall_structure_height`]).
+fn tall_cells(points: &[Vec3], ground: &GroundPlane, config: &DetectorConfig) -> HashSet<(i64, i64)> {
+    let top = config.tall_structure_height;
+    if top <= 0.0 {
+        return HashSet::new();
+    }
+    let mut low = HashSet::new();
+    let mut high = HashSet::new();
+    for p in points {
+        let h = ground.height_of(p);
+        let cell = cell_of(p, config.tall_cell_size);
+        if h > config.ground.clearance && h < TALL_BASE_M {
+            low.insert(cell);
+        } else if h >= top && h <= top + TALL_BAND_M {
+            high.insert(cell);
+        }
+    }
+    low.intersection(&high).copied().collect()
+}
+
+/// A tall structure has points below this height above the ground, metres.
+const TALL_BASE_M: f64 = 1.0;
+/// … and within this band above `tall_structure_height` (a canopy higher up does not count).
+const TALL_BAND_M: f64 = 0.7;
+
+fn cell_of(p: &Vec3, size: f64) -> (i64, i64) {
+    let s = size.max(1e-3);
+    ((p.x / s).floor() as i64, (p.y / s).floor() as i64)
+}
+
+fn bev_of(p: &Vec3) -> [f64; 2] {
+    [p.x, p.y]
 }
 
 fn finite_within(p: &LidarPoint, range: f64) -> Option<Vec3> {
@@ -312,11 +401,16 @@ mod tests {
                 .find(|o| (o.lidar_box.centre.x - b.centre[0]).hypot(o.lidar_box.centre.y - b.centre[1]) < 0.3)
                 .unwrap_or_else(|| panic!("no detection near {b:?}: {found:#?}"));
             assert_eq!(&o.class, class);
+            // The fitted surfaces plus the annotation-style margin on every side and the top.
+            let m = DetectorConfig::default().box_margin;
             let e = o.lidar_box.extent;
-            assert!((e.x - b.size[0]).abs() < 0.2 && (e.y - b.size[1]).abs() < 0.2, "{o:?}");
-            assert!((e.z - b.size[2]).abs() < 0.1, "{o:?}");
+            assert!(
+                (e.x - b.size[0] - 2.0 * m).abs() < 0.2 && (e.y - b.size[1] - 2.0 * m).abs() < 0.2,
+                "{o:?}"
+            );
+            assert!((e.z - b.size[2] - m).abs() < 0.1, "{o:?}");
             let bottom = -1.9 + 0.01 * b.centre[0];
-            assert!((o.lidar_box.centre.z - (bottom + b.size[2] / 2.0)).abs() < 0.1);
+            assert!((o.lidar_box.centre.z - (bottom + (b.size[2] + m) / 2.0)).abs() < 0.1);
             if b.size[0] > 1.0 {
                 assert!(angle_error(o.yaw, b.yaw) < 3f64.to_radians(), "{o:?}");
             }
@@ -342,7 +436,11 @@ mod tests {
             cmflow_geometry::BoxCentre::BottomCentre,
         );
         assert!((lidar.centre.x - 15.0).abs() < 0.3 && (lidar.centre.y - 2.0).abs() < 0.3);
-        assert!((lidar.centre.z - (-1.9 + 0.15 + 0.75)).abs() < 0.1, "{lidar:?}");
+        let m = DetectorConfig::default().box_margin;
+        assert!(
+            (lidar.centre.z - (-1.9 + 0.15 + (1.5 + m) / 2.0)).abs() < 0.1,
+            "{lidar:?}"
+        );
         // rotation_y = −yaw − π/2 (mod π: the detector does not know front from back).
         assert!(angle_error(car.camera_box.rotation_y, -0.4 - PI / 2.0) < 3f64.to_radians());
         assert!(car.camera_box.rotation_y > -PI && car.camera_box.rotation_y <= PI);
