@@ -6,7 +6,8 @@ use std::path::PathBuf;
 use rayon::prelude::*;
 
 use cmflow_supervision::camera::{CameraError, FlowSource, pair_flow};
-use cmflow_supervision::lidar::{LidarError, TrackSource, TrackingQuality, clip_tracks, tracking_quality};
+use cmflow_supervision::lidar::{LidarError, TrackSource, clip_tracks};
+use cmflow_supervision::tracking_quality::{TrackingQuality, tracking_quality};
 use cmflow_supervision::{BoxFlowStats, Compat, MotionLabelParams, freeze_stationary_tracks};
 use cmflow_vod::{
     ClipRange, ClipSet, FlowField, FrameId, ObjectLabel, Split, VodError, VodLayout, frame_name, read_clip_poses,
@@ -327,7 +328,7 @@ impl Job<'_> {
             .iter()
             .map(|&f| read_labels(&self.annotation_file(Split::Train, f).path).ok())
             .collect();
-        let quality = annotations.map(|a| tracking_quality(&labels, &a));
+        let quality = annotations.map(|a| tracking_quality(&labels, &a, world_from_camera));
         Ok(Some((labels, quality)))
     }
 

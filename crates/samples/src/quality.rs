@@ -5,7 +5,7 @@
 use serde::{Deserialize, Serialize};
 
 use cmflow_geometry::{Transform3, Vec3};
-use cmflow_supervision::lidar::TrackingQuality;
+use cmflow_supervision::tracking_quality::TrackingQuality;
 use cmflow_supervision::{MotionLabelParams, motion_labels};
 
 use crate::Sample;
@@ -215,6 +215,16 @@ impl std::fmt::Display for PseudoLabelQuality {
                 t.missed(),
                 t.false_tracks,
                 t.id_switches
+            )?;
+            writeln!(
+                f,
+                "moving objects within 50 m: recall {} % ({} of {} annotated boxes), precision {} % ({} of {} moving tracks)",
+                pct(t.moving_recall()),
+                t.moving_matched,
+                t.moving_annotated,
+                pct(t.moving_precision()),
+                t.moving_tracks_true,
+                t.moving_tracks
             )?;
         }
         Ok(())

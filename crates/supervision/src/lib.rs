@@ -20,6 +20,7 @@ mod ground_truth;
 pub mod lidar;
 mod motion_labels;
 mod stationary;
+pub mod tracking_quality;
 
 pub use box_flow::{BoxFlow, BoxFlowStats, FrameBoxes, box_flow};
 pub use cmflow_geometry::rigid_flow;

@@ -1,6 +1,21 @@
 //! The LiDAR cue: per-frame object tracks of a clip, from precomputed tracks, external
-//! detections tracked by cmflow, or cmflow's own LiDAR detector + tracker; and how well
-//! tracks agree with annotated boxes when those exist.
+//! detections tracked by cmflow, or cmflow's own LiDAR detector + tracker (how well they
+//! agree with annotated boxes is [`crate::tracking_quality`]).
+//!
+//! Detections are tracked per class, each class with its own setting from
+//! [`TrackerConfig`] (AB3DMOT's KITTI settings by default). With VoD's class names:
+//!
+//! | VoD class | setting |
+//! | --- | --- |
+//! | `Car` | Car: Hungarian, GIoU ≥ −0.2, `min_hits` 3, `max_age` 2 |
+//! | `Pedestrian` | Pedestrian: greedy, GIoU ≥ −0.4, `min_hits` 1, `max_age` 4 |
+//! | `Cyclist` (VoD's box covers bicycle and rider), `rider`, `bicycle` | Cyclist: Hungarian, centre distance < 2 m, `min_hits` 3, `max_age` 4 |
+//! | any other (`truck`, `moped_scooter`, ...) | `default` (the car setting) |
+//!
+//! `rider` (the person on a bicycle, annotated as well as the `Cyclist` box around both) and
+//! `bicycle` (an unridden one) take the cyclist setting through `TrackerConfig::aliases` but
+//! keep their own tracks, so a rider never competes with its own `Cyclist` box for one track.
+//! cmflow's detector only emits `Car`, `Pedestrian` and `Cyclist`.
 
 use std::path::PathBuf;
 
@@ -47,7 +62,8 @@ pub struct ClipTracks {
 }
 
 /// Makes (or reads) the tracks of `frames` (one clip, in order). `world_from_camera` are the
-/// frames' recorded poses, used for the tracker's ego-motion compensation.
+/// frames' recorded poses, used for the tracker's ego-motion compensation. Every class is
+/// tracked with its own setting of `tracker` (see the module docs for VoD's classes).
 pub fn clip_tracks(
     layout: &VodLayout,
     clip: &str,
@@ -116,114 +132,73 @@ pub fn clip_tracks(
     Ok(out)
 }
 
-/// How tracks agree with annotated boxes over a clip (boxes matched per frame by the closest
-/// bottom centres within 2 m, greedily).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct TrackingQuality {
-    /// Annotated boxes, over all frames.
-    pub annotated: usize,
-    /// Annotated boxes with a track matched.
-    pub matched: usize,
-    /// Tracks without an annotated box.
-    pub false_tracks: usize,
-    /// Times an annotated object's matched track id changed from its previous match.
-    pub id_switches: usize,
-}
-
-impl TrackingQuality {
-    /// Annotated boxes without a track.
-    pub fn missed(&self) -> usize {
-        self.annotated - self.matched
-    }
-}
-
-impl std::ops::AddAssign for TrackingQuality {
-    fn add_assign(&mut self, o: Self) {
-        self.annotated += o.annotated;
-        self.matched += o.matched;
-        self.false_tracks += o.false_tracks;
-        self.id_switches += o.id_switches;
-    }
-}
-
-/// Matching distance between a track's and an annotation's bottom centre.
-const MATCH_DISTANCE_M: f64 = 2.0;
-
-/// Compares tracks with annotations frame by frame.
-pub fn tracking_quality(tracks: &[Vec<ObjectLabel>], annotations: &[Vec<ObjectLabel>]) -> TrackingQuality {
-    let mut q = TrackingQuality::default();
-    let mut last_match: std::collections::HashMap<i64, i64> = std::collections::HashMap::new();
-    for (tracked, truth) in tracks.iter().zip(annotations) {
-        q.annotated += truth.len();
-        let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
-        for (i, a) in truth.iter().enumerate() {
-            for (j, t) in tracked.iter().enumerate() {
-                let d = distance(a, t);
-                if d < MATCH_DISTANCE_M {
-                    pairs.push((d, i, j));
-                }
-            }
-        }
-        pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let (mut used_a, mut used_t) = (vec![false; truth.len()], vec![false; tracked.len()]);
-        for (_, i, j) in pairs {
-            if used_a[i] || used_t[j] {
-                continue;
-            }
-            used_a[i] = true;
-            used_t[j] = true;
-            q.matched += 1;
-            if let Some(previous) = last_match.insert(truth[i].track_id, tracked[j].track_id)
-                && previous != tracked[j].track_id
-            {
-                q.id_switches += 1;
-            }
-        }
-        q.false_tracks += used_t.iter().filter(|u| !**u).count();
-    }
-    q
-}
-
-fn distance(a: &ObjectLabel, b: &ObjectLabel) -> f64 {
-    let d: f64 = (0..3).map(|k| (a.location[k] - b.location[k]).powi(2)).sum();
-    d.sqrt()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use cmflow_vod::ObjectClass;
+    use cmflow_geometry::{Mat3, Vec3};
+    use cmflow_tracker::ClassTrackerConfig;
+    use std::collections::{BTreeMap, BTreeSet};
 
-    fn label(id: i64, x: f64, z: f64) -> ObjectLabel {
-        ObjectLabel {
-            class: ObjectClass::Car,
-            track_id: id,
-            truncated: 0.0,
-            occluded: 0.0,
-            alpha: 0.0,
-            bbox: [0.0; 4],
-            h: 1.5,
-            w: 1.8,
-            l: 4.0,
-            location: [x, 1.5, z],
-            rotation_y: 0.0,
-            score: 1.0,
+    /// VoD classes crossing the road at their own depths (5 m apart) while the camera drives
+    /// forward 1 m per frame; every object is hidden in frames 6–8, three frames in a row.
+    const CLASSES: [&str; 6] = ["Car", "Pedestrian", "Cyclist", "rider", "bicycle", "truck"];
+    const FRAMES: u32 = 16;
+
+    fn kitti_line(class: &str, x: f64, z: f64) -> String {
+        format!("{class} 0 0 0 -1 -1 -1 -1 1.6 0.6 1.8 {x} 1.6 {z} 0 0.9\n")
+    }
+
+    /// Writes the detections as per-frame KITTI files under `dir/clip/`.
+    fn write_crossing(dir: &std::path::Path) -> Vec<Transform3> {
+        let clip = dir.join("clip");
+        std::fs::create_dir_all(&clip).unwrap();
+        for k in 0..FRAMES {
+            let visible = !(6..=8).contains(&k);
+            let lines: String = CLASSES
+                .iter()
+                .enumerate()
+                .filter(|_| visible)
+                .map(|(i, class)| kitti_line(class, -6.0 + 0.4 * f64::from(k), 15.0 + 5.0 * i as f64 - f64::from(k)))
+                .collect();
+            std::fs::write(clip.join(format!("{}.txt", frame_name(k))), lines).unwrap();
         }
+        (0..FRAMES)
+            .map(|k| Transform3::from_parts(Mat3::identity(), Vec3::new(0.0, 0.0, f64::from(k))).unwrap())
+            .collect()
+    }
+
+    /// The track ids each class was reported with over the clip.
+    fn ids_by_class(tracker: &TrackerConfig) -> BTreeMap<String, BTreeSet<i64>> {
+        let dir = tempfile::tempdir().unwrap();
+        let poses = write_crossing(dir.path());
+        let source = TrackSource::Detections {
+            dir: dir.path().to_owned(),
+            min_score: f64::NEG_INFINITY,
+        };
+        let frames: Vec<FrameId> = (0..FRAMES).collect();
+        let layout = VodLayout::new(dir.path());
+        let tracks = clip_tracks(&layout, "clip", &frames, &poses, &source, tracker).unwrap();
+        let mut ids: BTreeMap<String, BTreeSet<i64>> = BTreeMap::new();
+        for label in tracks.labels.iter().flatten() {
+            ids.entry(label.class.name().to_owned())
+                .or_default()
+                .insert(label.track_id);
+        }
+        ids
     }
 
     #[test]
-    fn quality_counts_matches_misses_and_switches() {
-        let truth = vec![vec![label(1, 0.0, 10.0), label(2, 5.0, 20.0)]; 3];
-        let tracks = vec![
-            vec![label(11, 0.2, 10.1), label(12, 5.0, 20.5)],
-            vec![label(11, 0.1, 10.0), label(13, 30.0, 30.0)],
-            vec![label(14, 0.0, 10.2), label(12, 5.1, 19.8)],
-        ];
-        let q = tracking_quality(&tracks, &truth);
-        assert_eq!(q.annotated, 6);
-        assert_eq!(q.matched, 5);
-        assert_eq!(q.missed(), 1);
-        assert_eq!(q.false_tracks, 1);
-        assert_eq!(q.id_switches, 1, "object 1 went from track 11 to 14");
+    fn vod_classes_take_their_class_settings() {
+        // Pedestrian and the cyclist classes (`max_age` 4) outlive three hidden frames and
+        // keep one id; Car and truck (car setting, `max_age` 2) come back with a new one.
+        let per_class = ids_by_class(&TrackerConfig::default());
+        let counts: Vec<usize> = CLASSES.iter().map(|c| per_class[*c].len()).collect();
+        assert_eq!(counts, [2, 1, 1, 1, 1, 2], "{per_class:?}");
+        // The single car setting: every class gets a new id after the gap.
+        let single = ids_by_class(&TrackerConfig::single(ClassTrackerConfig::car()));
+        assert!(CLASSES.iter().all(|c| single[*c].len() == 2), "{single:?}");
+        // Ids are unique over the classes of a clip.
+        let all: Vec<i64> = per_class.values().flatten().copied().collect();
+        assert_eq!(all.len(), all.iter().collect::<BTreeSet<_>>().len());
     }
 }
