@@ -30,6 +30,8 @@ enum Command {
     Prepare(commands::prepare::Args),
     /// Print the statistics of a sample store.
     Inspect(commands::inspect::Args),
+    /// Statistics of a radar log (Doppler spread, off-box movers, points per frame), real or simulated.
+    RadarStats(commands::radar_stats::Args),
     /// Train CMFlow, CMFlow(T) or RaFlow on a sample store (best-on-val checkpoint).
     Train(commands::train::Args),
     /// Score a trained model on a split of a sample store (the paper's metrics, odometry).
@@ -63,6 +65,7 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(args) => commands::simulate::run(args),
         Command::Prepare(args) => commands::prepare::run(args),
         Command::Inspect(args) => commands::inspect::run(args),
+        Command::RadarStats(args) => commands::radar_stats::run(args),
         Command::Train(args) => commands::train::run(args),
         Command::Eval(args) => commands::eval::run(args),
         Command::Baseline(args) => commands::baseline::run(args),

@@ -45,18 +45,26 @@ pub struct LabelledBoxes {
 pub fn filter_radar_points(
     points: &[RadarPoint],
     calib: &Calibration,
-    (width, height): (u32, u32),
+    size: (u32, u32),
     z_range: (f64, f64),
 ) -> Vec<[f32; 5]> {
     points
         .iter()
-        .filter(|p| {
-            let z = f64::from(p.z);
-            let pos = Vec3::new(f64::from(p.x), f64::from(p.y), z);
-            z >= z_range.0 && z <= z_range.1 && calib.project(&pos).is_some_and(|px| px.in_image_rounded(width, height))
-        })
+        .filter(|p| keeps_radar_point(p, calib, size, z_range))
         .map(|p| [p.x, p.y, p.z, p.rcs, p.v_r])
         .collect()
+}
+
+/// SPEC §1.2's filter for one point: inside the image (rounded pixel) and the height band.
+pub fn keeps_radar_point(
+    p: &RadarPoint,
+    calib: &Calibration,
+    (width, height): (u32, u32),
+    z_range: (f64, f64),
+) -> bool {
+    let z = f64::from(p.z);
+    let pos = Vec3::new(f64::from(p.x), f64::from(p.y), z);
+    z >= z_range.0 && z <= z_range.1 && calib.project(&pos).is_some_and(|px| px.in_image_rounded(width, height))
 }
 
 /// Where a frame's annotated boxes are.

@@ -7,6 +7,7 @@ pub mod infer;
 pub mod inspect;
 pub mod optflow;
 pub mod prepare;
+pub mod radar_stats;
 pub mod scoring;
 pub mod simulate;
 pub mod study;
