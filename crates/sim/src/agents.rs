@@ -62,8 +62,59 @@ pub enum Motion {
         speed: f64,
         t0: f64,
     },
+    /// Straight across the street between two kerbs: like `Line`, but the distance covered
+    /// is clamped to `±half_span` (waiting on the kerb before, standing on the far side after).
+    Crossing {
+        x0: f64,
+        y0: f64,
+        heading: f64,
+        speed: f64,
+        t0: f64,
+        half_span: f64,
+    },
+    /// A car that turns across the street: straight along `heading` until `t0` (at the turn's
+    /// start point), then an arc of `radius` turning by a quarter circle (`left`: anticlockwise),
+    /// then straight on.
+    Turn {
+        x0: f64,
+        y0: f64,
+        heading: f64,
+        speed: f64,
+        t0: f64,
+        radius: f64,
+        left: bool,
+    },
     /// Standing still (parked car, waiting pedestrian).
     Static { x: f64, y: f64, yaw: f64 },
+}
+
+/// Pose on a straight-arc-straight path (see [`Motion::Turn`]) after travelling `d` metres
+/// from the turn's start (negative: before it).
+fn turn_pose(start: (f64, f64), heading: f64, radius: f64, left: bool, d: f64) -> GroundPose {
+    let sign = if left { 1.0 } else { -1.0 };
+    let dir = |h: f64| (h.cos(), h.sin());
+    if d <= 0.0 {
+        let (c, s) = dir(heading);
+        return GroundPose {
+            x: start.0 + d * c,
+            y: start.1 + d * s,
+            yaw: heading,
+        };
+    }
+    let normal = dir(heading + sign * std::f64::consts::FRAC_PI_2);
+    let centre = (start.0 + radius * normal.0, start.1 + radius * normal.1);
+    let arc = radius * std::f64::consts::FRAC_PI_2;
+    let phi = d.min(arc) / radius;
+    let n = dir(heading + sign * (phi + std::f64::consts::FRAC_PI_2));
+    let on_arc = (centre.0 - radius * n.0, centre.1 - radius * n.1);
+    let yaw = heading + sign * phi;
+    let rest = (d - arc).max(0.0);
+    let (c, s) = dir(yaw);
+    GroundPose {
+        x: on_arc.0 + rest * c,
+        y: on_arc.1 + rest * s,
+        yaw,
+    }
 }
 
 /// One object of the clip.
@@ -134,6 +185,30 @@ impl Agent {
                     yaw: *heading,
                 }
             }
+            Motion::Crossing {
+                x0,
+                y0,
+                heading,
+                speed,
+                t0,
+                half_span,
+            } => {
+                let d = (speed * (t - t0)).clamp(-half_span, *half_span);
+                GroundPose {
+                    x: x0 + d * heading.cos(),
+                    y: y0 + d * heading.sin(),
+                    yaw: *heading,
+                }
+            }
+            Motion::Turn {
+                x0,
+                y0,
+                heading,
+                speed,
+                t0,
+                radius,
+                left,
+            } => turn_pose((*x0, *y0), *heading, *radius, *left, speed * (t - t0)),
             Motion::Static { x, y, yaw } => GroundPose {
                 x: *x,
                 y: *y,
@@ -472,10 +547,117 @@ pub fn spawn_agents(ctx: &SpawnContext, rng: &mut impl Rng) -> Vec<Agent> {
             },
         });
     }
+    agents.extend(midblock_crossings(ctx, rng));
+    agents.extend(turning_cars(ctx, rng));
     for (i, a) in agents.iter_mut().enumerate() {
         a.track_id = ctx.first_track_id + i as i64;
     }
     agents
+}
+
+/// Pedestrians and cyclists crossing the street between intersections, 12–45 m ahead of the
+/// ego on straight stretches: the city-centre movers whose motion is across the radar's
+/// line of sight, so that their radial velocity barely shows it.
+fn midblock_crossings(ctx: &SpawnContext, rng: &mut impl Rng) -> Vec<Agent> {
+    let t = ctx.traffic;
+    let rw = ctx.street_cfg.road_half_width_m;
+    let n = rng.poisson(t.midblock_crossings_per_minute * ctx.duration / 60.0);
+    let mut out = Vec::new();
+    for _ in 0..n {
+        let t_mid = rng.uniform(0.0, ctx.duration);
+        let s_x = ctx.ego.s(t_mid) + rng.uniform(12.0, 45.0);
+        if ctx.route.max_curvature(s_x - 8.0, s_x + 8.0) > 0.0 || ctx.street.near_intersection(s_x, 8.0) {
+            continue;
+        }
+        let cyclist = rng.chance(t.midblock_cyclist_fraction);
+        let (class, size, speed) = if cyclist {
+            (
+                AgentClass::Cyclist,
+                cyclist_size(rng),
+                rng.uniform_in(t.cyclist_speed_range).min(5.0),
+            )
+        } else {
+            let v = rng.uniform_in(t.pedestrian_speed_range).max(0.8);
+            (AgentClass::Pedestrian, person_size(rng), v)
+        };
+        let half_span = rw + 1.0;
+        let half_cross = (rw + size.x / 2.0) / speed.max(0.1);
+        if ctx.ego.s(t_mid + half_cross) > s_x - INTERSECTION_CLEARANCE_M {
+            continue;
+        }
+        let centre = ctx.route.centre(s_x);
+        let normal = centre.heading + std::f64::consts::FRAC_PI_2;
+        let heading = if rng.chance(0.5) {
+            normal
+        } else {
+            normal + std::f64::consts::PI
+        };
+        out.push(Agent {
+            track_id: 0,
+            class,
+            size,
+            tint: rng.next_u32(),
+            motion: Motion::Crossing {
+                x0: centre.x,
+                y0: centre.y,
+                heading,
+                speed,
+                t0: t_mid,
+                half_span,
+            },
+        });
+    }
+    out
+}
+
+/// Oncoming cars that turn left across the ego's lane into a cross street ahead (the ego
+/// waits short of the intersection while they do).
+fn turning_cars(ctx: &SpawnContext, rng: &mut impl Rng) -> Vec<Agent> {
+    let t = ctx.traffic;
+    let n = rng.poisson(t.turning_cars_per_minute * ctx.duration / 60.0);
+    let mut out = Vec::new();
+    for _ in 0..n {
+        let t_turn = rng.uniform(0.0, ctx.duration);
+        let s_ego = ctx.ego.s(t_turn);
+        let ahead: Vec<f64> = ctx
+            .street
+            .intersections
+            .iter()
+            .copied()
+            .filter(|&c| c > s_ego + 15.0 && c < s_ego + 60.0)
+            .collect();
+        if ahead.is_empty() {
+            continue;
+        }
+        let s_c = ahead[rng.random_range(0..ahead.len())];
+        let speed = rng.uniform(3.0, 6.0);
+        let radius = rng.uniform(6.0, 9.0);
+        let lane = -ctx.ego.lane;
+        // Start the arc beyond the cross street's centre so that the car leaves it in the
+        // cross street's right-hand lane, `lane` metres short of its centreline.
+        let x0 = radius - lane.abs();
+        let arc = radius * std::f64::consts::FRAC_PI_2;
+        if ctx.ego.s(t_turn + (arc + 6.0) / speed) > s_c - INTERSECTION_CLEARANCE_M {
+            continue;
+        }
+        let start = ctx.route.offset(s_c + x0, lane);
+        out.push(Agent {
+            track_id: 0,
+            class: AgentClass::Car,
+            size: car_size(rng),
+            tint: rng.next_u32(),
+            motion: Motion::Turn {
+                x0: start.x,
+                y0: start.y,
+                heading: start.heading + std::f64::consts::PI,
+                speed,
+                t0: t_turn,
+                radius,
+                left: true,
+            },
+        });
+    }
+    out
 }
 
 /// How far short of a crossing the ego must be while an agent crosses, metres.
@@ -484,6 +666,24 @@ const INTERSECTION_CLEARANCE_M: f64 = 10.0;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_turn_is_continuous_and_ends_a_quarter_circle_on() {
+        let (r, h) = (7.0, 0.3);
+        let mut last = turn_pose((1.0, 2.0), h, r, true, -5.0);
+        for i in -49..400 {
+            let p = turn_pose((1.0, 2.0), h, r, true, f64::from(i) * 0.1);
+            let step = ((p.x - last.x).powi(2) + (p.y - last.y).powi(2)).sqrt();
+            assert!((step - 0.1).abs() < 1e-3, "step {step} at {i}");
+            last = p;
+        }
+        let end = turn_pose((1.0, 2.0), h, r, true, r * std::f64::consts::FRAC_PI_2);
+        assert!((end.yaw - h - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        // A left turn ends `r` to the left of and `r` ahead of the start.
+        let (c, s) = h.sin_cos();
+        let (dx, dy) = (end.x - 1.0, end.y - 2.0);
+        assert!((dx * s + dy * c - r).abs() < 1e-9 && (-dx * c + dy * s - r).abs() < 1e-9);
+    }
 
     #[test]
     fn placing_a_part_follows_the_pose() {

@@ -22,6 +22,11 @@ pub enum Preset {
     Demo,
     /// Full rig resolution (HDL-64 LiDAR, 1936 × 1216 camera) and VoD-like clip lengths.
     VodLike,
+    /// Big enough to rank methods on 2 cores: 8 train clips × 130 frames, 2 val × 110, 4 test
+    /// × 110 (1,032 / 218 / 436 pairs), each on its own street with turns, HDL-64 LiDAR,
+    /// a half-resolution camera (968 × 608: the optical-flow cue at full resolution would take
+    /// most of the half-hour budget for simulating and preparing), no exact optical flow.
+    Study,
 }
 
 impl std::str::FromStr for Preset {
@@ -31,7 +36,10 @@ impl std::str::FromStr for Preset {
             "tiny" => Ok(Preset::Tiny),
             "demo" => Ok(Preset::Demo),
             "vod-like" | "vod_like" | "vodlike" => Ok(Preset::VodLike),
-            other => Err(format!("unknown preset {other:?} (expected tiny, demo or vod-like)")),
+            "study" => Ok(Preset::Study),
+            other => Err(format!(
+                "unknown preset {other:?} (expected tiny, demo, vod-like or study)"
+            )),
         }
     }
 }
@@ -42,6 +50,7 @@ impl std::fmt::Display for Preset {
             Preset::Tiny => "tiny",
             Preset::Demo => "demo",
             Preset::VodLike => "vod-like",
+            Preset::Study => "study",
         })
     }
 }
@@ -124,7 +133,8 @@ pub struct StreetConfig {
     pub facade_gap_probability: f64,
     /// Building height range, metres (default 6–18).
     pub building_height_range_m: [f64; 2],
-    /// Expected number of parked cars per 100 m per side (default 5).
+    /// Expected number of parked cars per 100 m per side (default 2: with more, over 29 % of
+    /// the radar's near points fall in a box, where VoD has 24–28 %).
     pub parked_cars_per_100m: f64,
     /// Expected number of trees per 100 m per side (default 5).
     pub trees_per_100m: f64,
@@ -141,7 +151,8 @@ pub struct StreetConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrafficConfig {
-    /// Oncoming cars per 100 m of street (default 0.8).
+    /// Oncoming cars per 100 m of street (default 0.5; with the defaults of the other agents,
+    /// 22–27 % of the radar's near points then fall in a box, as on VoD's frames).
     pub oncoming_cars_per_100m: f64,
     /// Cars driving ahead of the ego in its lane, following its speed profile (default 1).
     pub leading_cars: usize,
@@ -158,8 +169,16 @@ pub struct TrafficConfig {
     /// Fraction of sidewalk pedestrians that stand still (static foreground; default 0.3).
     pub standing_fraction: f64,
     /// Crossing events per clip-minute: cars, cyclists or pedestrians crossing the street in
-    /// front of the ego at an intersection, moving tangentially to the radar (default 12).
+    /// front of the ego at an intersection, moving tangentially to the radar (default 8).
     pub crossings_per_minute: f64,
+    /// Pedestrians and cyclists crossing between intersections, 12–45 m ahead, per
+    /// clip-minute (default 10: Delft's old town, where people cross anywhere).
+    pub midblock_crossings_per_minute: f64,
+    /// Share of cyclists among the mid-block crossings (default 0.3).
+    pub midblock_cyclist_fraction: f64,
+    /// Oncoming cars turning left across the ego's lane into a cross street ahead, per
+    /// clip-minute (default 3).
+    pub turning_cars_per_minute: f64,
 }
 
 /// The 4D radar (ZF FRGen21 in VoD): a grid of probing rays, a detection model and noise.
@@ -197,12 +216,46 @@ pub struct RadarConfig {
     pub azimuth_noise_deg: f64,
     /// Elevation noise, degrees (default 0.6; the radar's elevation is its weakest axis).
     pub elevation_noise_deg: f64,
-    /// Radial-velocity noise, m/s (default 0.06).
+    /// Radial-velocity noise of clean returns, m/s (default 0.01: on the real VoD frames in
+    /// `shared/data/vod-example`, 1.4826 · MAD of the ego-compensated radial velocity of
+    /// static-looking points is 0.009 m/s; FMCW radars measure Doppler far more precisely
+    /// than position).
     pub velocity_noise_mps: f64,
-    /// Multipath ghosts as a fraction of real detections (default 0.03).
+    /// Share of real returns whose radial velocity is corrupted (range–Doppler sidelobes of a
+    /// strong neighbour, velocity ambiguity, interference; it also stands in for the moving
+    /// things nobody annotates), default 0.1. Marked in `sim_gt/` (flag bit 3). Calibrated
+    /// with the clutter rate so that `cmflow radar-stats` finds VoD's 7.5 % of near points
+    /// with |v_r_comp| > 0.3 m/s outside every box (ghosts add little: a façade image's
+    /// Doppler differs from the static world's by only `½ v_ego · (u_mirror − u_direct)`).
+    pub doppler_outlier_rate: f64,
+    /// Scale of the corrupted returns' Doppler error (Laplace), m/s (default 1.0).
+    pub doppler_outlier_scale_mps: f64,
+    /// Spread of the micro-Doppler of wheels, pedals and legs relative to the body's radial
+    /// velocity (default 1.0: a wheel rim moves at 0–2× the car's speed). 0 switches it off.
+    /// Marked in `sim_gt/` (flag bit 4).
+    pub micro_doppler_scale: f64,
+    /// Fluctuation of the reported RCS of each detection around its cell's signal, dB
+    /// (default 8: VoD's reported RCS spans −26.8 … −1.8 dBsm from p10 to p90 on the example
+    /// frames, twice the detection model's spread; the estimate of one cell is noisy).
+    pub rcs_report_noise_db: f64,
+    /// Offset added to the reported RCS, dB (default −12: the simulator's scattering model
+    /// is relative, and VoD's reported RCS has a median of −13.9 dBsm on the example frames
+    /// where the model's is −1.6). Detection does not depend on it.
+    pub rcs_offset_db: f64,
+    /// Multipath ghosts as a fraction of real detections (default 0.06).
     pub ghost_rate: f64,
-    /// Clutter (false alarms) as a fraction of real detections (default 0.02).
+    /// Share of ghosts on the mixed path (radar → target → wall → radar), whose Doppler is
+    /// the mean of the direct and the mirrored path's, so that a static target's ghost shows
+    /// a Doppler of its own; the rest are double-bounce mirror images (default 0.7).
+    pub ghost_mixed_path_fraction: f64,
+    /// Clutter (false alarms) as a fraction of real detections (default 0.1; about a quarter
+    /// of it lands inside the camera's view and within 50 m).
     pub clutter_rate: f64,
+    /// Share of clutter with a Doppler of its own (uniform within ±`clutter_doppler_max_mps`);
+    /// the rest sits at the static world's Doppler (default 0.8).
+    pub clutter_doppler_fraction: f64,
+    /// Largest own Doppler of clutter, m/s (default 4).
+    pub clutter_doppler_max_mps: f64,
     /// Probability that a probing ray continues through foliage, fences and under cars after
     /// a detection attempt (radar sees partly through them; default: per-material table
     /// scaled by this factor, 1.0).
@@ -320,7 +373,7 @@ impl Default for StreetConfig {
             sidewalk_width_m: 2.8,
             facade_gap_probability: 0.25,
             building_height_range_m: [6.0, 18.0],
-            parked_cars_per_100m: 5.0,
+            parked_cars_per_100m: 2.0,
             trees_per_100m: 5.0,
             pole_spacing_m: 25.0,
             fence_probability: 0.5,
@@ -332,7 +385,7 @@ impl Default for StreetConfig {
 impl Default for TrafficConfig {
     fn default() -> Self {
         Self {
-            oncoming_cars_per_100m: 0.8,
+            oncoming_cars_per_100m: 0.5,
             leading_cars: 1,
             car_speed_range: [4.0, 12.0],
             cyclists_per_100m: 1.5,
@@ -340,7 +393,10 @@ impl Default for TrafficConfig {
             pedestrians_per_100m: 4.0,
             pedestrian_speed_range: [0.5, 2.0],
             standing_fraction: 0.3,
-            crossings_per_minute: 12.0,
+            crossings_per_minute: 8.0,
+            midblock_crossings_per_minute: 10.0,
+            midblock_cyclist_fraction: 0.3,
+            turning_cars_per_minute: 3.0,
         }
     }
 }
@@ -362,9 +418,17 @@ impl Default for RadarConfig {
             range_noise_m: 0.08,
             azimuth_noise_deg: 0.35,
             elevation_noise_deg: 0.6,
-            velocity_noise_mps: 0.06,
-            ghost_rate: 0.03,
-            clutter_rate: 0.02,
+            velocity_noise_mps: 0.01,
+            doppler_outlier_rate: 0.1,
+            doppler_outlier_scale_mps: 1.0,
+            micro_doppler_scale: 1.0,
+            rcs_report_noise_db: 8.0,
+            rcs_offset_db: -12.0,
+            ghost_rate: 0.06,
+            ghost_mixed_path_fraction: 0.7,
+            clutter_rate: 0.1,
+            clutter_doppler_fraction: 0.8,
+            clutter_doppler_max_mps: 4.0,
             penetration_scale: 1.0,
         }
     }
@@ -460,6 +524,22 @@ impl SimConfig {
                 // VoD's clips run 155–784 frames with a median near 300.
                 c.clips.lengths = vec![320, 260, 240, 300];
                 c.clips.splits = vec![Split::Train, Split::Train, Split::Val, Split::Test];
+            }
+            Preset::Study => {
+                // Val and test clips are interleaved with train clips so that no split gets
+                // the first or last streets of the generator's sequence.
+                use Split::{Test, Train, Val};
+                let splits = [
+                    Train, Train, Test, Train, Val, Train, Test, Train, Train, Test, Val, Train, Test, Train,
+                ];
+                c.clips.lengths = splits.iter().map(|s| if *s == Train { 130 } else { 110 }).collect();
+                c.clips.splits = splits.to_vec();
+                // Shorter straights: most clips of 45–60 m of driving then hold a turn.
+                c.street.straight_length_range_m = [20.0, 60.0];
+                c.camera.scale = 0.5;
+                // Exact optical flow at this size is 4.7 MB a frame (8 GB for the log); turn
+                // it on with `[gt] optical_flow = true` to score an optical-flow estimator.
+                c.gt.optical_flow = false;
             }
         }
         c
@@ -614,6 +694,10 @@ impl SimConfig {
             ("street.facade_gap_probability", s.facade_gap_probability),
             ("street.fence_probability", s.fence_probability),
             ("traffic.standing_fraction", self.traffic.standing_fraction),
+            (
+                "traffic.midblock_cyclist_fraction",
+                self.traffic.midblock_cyclist_fraction,
+            ),
         ] {
             check((0.0..=1.0).contains(&v), format!("{name} in 0–1"));
         }
@@ -624,6 +708,11 @@ impl SimConfig {
             ("traffic.cyclists_per_100m", self.traffic.cyclists_per_100m),
             ("traffic.pedestrians_per_100m", self.traffic.pedestrians_per_100m),
             ("traffic.crossings_per_minute", self.traffic.crossings_per_minute),
+            (
+                "traffic.midblock_crossings_per_minute",
+                self.traffic.midblock_crossings_per_minute,
+            ),
+            ("traffic.turning_cars_per_minute", self.traffic.turning_cars_per_minute),
         ] {
             check(v.is_finite() && (0.0..=100.0).contains(&v), format!("{name} in 0–100"));
         }
@@ -680,6 +769,7 @@ impl SimConfig {
         );
         for (name, v) in [
             ("radar.rcs_noise_db", r.rcs_noise_db),
+            ("radar.rcs_report_noise_db / 10", r.rcs_report_noise_db / 10.0),
             ("radar.antenna_edge_loss_db / 10", r.antenna_edge_loss_db / 10.0),
             ("radar.range_noise_m", r.range_noise_m),
             ("radar.azimuth_noise_deg", r.azimuth_noise_deg),
@@ -694,9 +784,25 @@ impl SimConfig {
         ] {
             check(v.is_finite() && (0.0..=10.0).contains(&v), format!("{name} in 0–10"));
         }
+        for (name, v) in [
+            ("radar.ghost_rate", r.ghost_rate),
+            ("radar.clutter_rate", r.clutter_rate),
+            ("radar.doppler_outlier_rate", r.doppler_outlier_rate),
+            ("radar.ghost_mixed_path_fraction", r.ghost_mixed_path_fraction),
+            ("radar.clutter_doppler_fraction", r.clutter_doppler_fraction),
+        ] {
+            check((0.0..=1.0).contains(&v), format!("{name} in 0–1"));
+        }
+        for (name, v) in [
+            ("radar.doppler_outlier_scale_mps", r.doppler_outlier_scale_mps),
+            ("radar.micro_doppler_scale", r.micro_doppler_scale),
+            ("radar.clutter_doppler_max_mps", r.clutter_doppler_max_mps),
+        ] {
+            check(v.is_finite() && (0.0..=50.0).contains(&v), format!("{name} in 0–50"));
+        }
         check(
-            (0.0..=1.0).contains(&r.ghost_rate) && (0.0..=1.0).contains(&r.clutter_rate),
-            "radar.ghost_rate and radar.clutter_rate in 0–1".into(),
+            r.rcs_offset_db.is_finite() && r.rcs_offset_db.abs() <= 60.0,
+            "radar.rcs_offset_db within ±60".into(),
         );
         check(
             (0.0..=1.0).contains(&r.penetration_scale),
@@ -755,7 +861,7 @@ mod tests {
 
     #[test]
     fn presets_are_valid_and_round_trip_through_toml() {
-        for p in [Preset::Tiny, Preset::Demo, Preset::VodLike] {
+        for p in [Preset::Tiny, Preset::Demo, Preset::VodLike, Preset::Study] {
             let c = SimConfig::preset(p, 7);
             c.validate().unwrap();
             let back = SimConfig::preset(Preset::Tiny, 0)

@@ -4,6 +4,7 @@
 use cmflow_geometry::{OrientedBox, Transform3, Vec3};
 use cmflow_vod::{FramePoses, LidarPoint, ObjectLabel, RadarPoint};
 
+use crate::agents::Agent;
 use crate::camera::{CameraImage, render};
 use crate::config::SimConfig;
 use crate::gt::{FrameMeta, ObjectGt, PointGt};
@@ -78,6 +79,7 @@ pub fn simulate_frame(world: &ClipWorld, k: usize, cfg: &SimConfig, rig: &Rig) -
     let radar_in_lidar = rig.lidar_from_radar.translation();
     let sensor_velocity = world.ego.point_velocity(&world.route, t, &radar_in_lidar);
     let track_ids: Vec<i64> = snap.agents.iter().map(|a| world.agents[a.agent].track_id).collect();
+    let agents: Vec<&Agent> = snap.agents.iter().map(|a| &world.agents[a.agent]).collect();
 
     let mut rng = stream(cfg.seed, world.index, u64::from(frame), Stream::Radar);
     let radar = radar_scan(
@@ -90,6 +92,7 @@ pub fn simulate_frame(world: &ClipWorld, k: usize, cfg: &SimConfig, rig: &Rig) -
             sensor_velocity,
             heading,
             track_ids: &track_ids,
+            agents: &agents,
         },
         &mut rng,
     );

@@ -4,7 +4,11 @@
 //! - `sim_gt/radar/<id>.bin`: one 20-byte little-endian record per point of
 //!   `radar/training/velodyne/<id>.bin`, same order: `flow_x, flow_y, flow_z` (f32, metres),
 //!   `object_id` (i32, the track id of the labels, −1 for the static world, ghosts and
-//!   clutter), `flags` (u32: bit 0 moving, bit 1 ghost (multipath or clutter), bit 2 clutter).
+//!   clutter), `flags` (u32: bit 0 moving, bit 1 ghost (multipath or clutter), bit 2 clutter,
+//!   bit 3 Doppler outlier (a real surface, but its radial velocity is corrupted), bit 4
+//!   micro-Doppler (a wheel, pedal or limb return whose radial velocity is not the body's)).
+//!   The flow of a bit-3 or bit-4 point is still the exact motion of its surface point with
+//!   the body (what scene flow means for it); only its measured Doppler is off.
 //!   The flow is such that `p + flow` is where the point is at the next frame, in the next
 //!   frame's radar coordinates (a static point's flow is `T·p − p`, `T = radar2_from_radar1`).
 //!   numpy: `np.fromfile(f, dtype=[("flow", "<f4", 3), ("object_id", "<i4"), ("flags", "<u4")])`.
@@ -35,6 +39,10 @@ pub struct PointGt {
     pub ghost: bool,
     /// The ghost is clutter (a false alarm) rather than a multipath image.
     pub clutter: bool,
+    /// A real return whose radial velocity is corrupted (heavy-tailed Doppler error).
+    pub doppler_outlier: bool,
+    /// A return of a wheel, pedal or limb: its Doppler carries the part's own motion.
+    pub micro_doppler: bool,
 }
 
 const RECORD: usize = 20;
@@ -118,7 +126,11 @@ pub fn encode_points(points: &[PointGt]) -> Vec<u8> {
             bytes.extend_from_slice(&v.to_le_bytes());
         }
         bytes.extend_from_slice(&p.object_id.to_le_bytes());
-        let flags = u32::from(p.moving) | (u32::from(p.ghost) << 1) | (u32::from(p.clutter) << 2);
+        let flags = u32::from(p.moving)
+            | (u32::from(p.ghost) << 1)
+            | (u32::from(p.clutter) << 2)
+            | (u32::from(p.doppler_outlier) << 3)
+            | (u32::from(p.micro_doppler) << 4);
         bytes.extend_from_slice(&flags.to_le_bytes());
     }
     bytes
@@ -142,6 +154,8 @@ fn decode_points(path: &Path, bytes: &[u8]) -> Result<Vec<PointGt>, SimError> {
                 moving: flags & 1 != 0,
                 ghost: flags & 2 != 0,
                 clutter: flags & 4 != 0,
+                doppler_outlier: flags & 8 != 0,
+                micro_doppler: flags & 16 != 0,
             }
         })
         .collect())
@@ -223,6 +237,8 @@ mod tests {
                 moving: true,
                 ghost: false,
                 clutter: false,
+                doppler_outlier: true,
+                micro_doppler: false,
             },
             PointGt {
                 flow: [1.0, 2.0, 3.0],
@@ -230,6 +246,8 @@ mod tests {
                 moving: false,
                 ghost: true,
                 clutter: true,
+                doppler_outlier: false,
+                micro_doppler: true,
             },
         ];
         let bytes = encode_points(&pts);

@@ -13,6 +13,7 @@ use cmflow_geometry::{Transform3, Vec3};
 use cmflow_vod::RadarPoint;
 use rand::Rng;
 
+use crate::agents::{Agent, AgentClass};
 use crate::config::RadarConfig;
 use crate::gt::PointGt;
 use crate::rng::RngExt;
@@ -33,6 +34,8 @@ pub struct RadarFrame<'a> {
     pub heading: f64,
     /// Track id of each frame agent.
     pub track_ids: &'a [i64],
+    /// Each frame agent (its class and size say which parts show micro-Doppler).
+    pub agents: &'a [&'a Agent],
 }
 
 /// One scan with its per-point ground truth (same order).
@@ -60,7 +63,6 @@ pub fn scan(f: &RadarFrame, rng: &mut impl Rng) -> RadarScan {
     let cfg = f.cfg;
     let origin = f.world_from_radar.translation();
     let rot = f.world_from_radar.rotation();
-    let radar_from_world = f.world_from_radar.inverse();
     let margin = 6f64.to_radians();
     let fov = cfg.azimuth_fov_deg.to_radians();
     let (el_lo, el_hi) = (
@@ -144,7 +146,7 @@ pub fn scan(f: &RadarFrame, rng: &mut impl Rng) -> RadarScan {
                         (el.to_degrees() / CELL_ELEVATION_DEG).floor() as i64,
                         (range / CELL_RANGE_M).floor() as i64,
                     );
-                    let rcs = rcs + rng.gauss(1.0);
+                    let rcs = rcs + rng.gauss(cfg.rcs_report_noise_db);
                     let det = Detection { point, owner, rcs };
                     match cells.get(&key) {
                         Some(&i) if detections[i].rcs >= rcs => {}
@@ -165,105 +167,33 @@ pub fn scan(f: &RadarFrame, rng: &mut impl Rng) -> RadarScan {
 
     let mut points = Vec::with_capacity(detections.len() + 8);
     let mut gt = Vec::with_capacity(detections.len() + 8);
-    let rigid_flow = |p: &Vec3| f.radar2_from_radar1.apply(p) - p;
     for det in &detections {
-        // Measure: noise in range, azimuth and elevation around the true position.
-        let p_true = radar_from_world.apply(&det.point);
-        let r = p_true.norm();
-        let az = p_true.y.atan2(p_true.x);
-        let el = (p_true.z / r).clamp(-1.0, 1.0).asin();
-        let r_m = (r + rng.gauss(cfg.range_noise_m)).max(0.2);
-        let az_m = az + rng.gauss(cfg.azimuth_noise_deg.to_radians());
-        let el_m = el + rng.gauss(cfg.elevation_noise_deg.to_radians());
-        // Rounded to what the .bin stores, so the ground truth is exact for the file's points.
-        let p = (Vec3::new(el_m.cos() * az_m.cos(), el_m.cos() * az_m.sin(), el_m.sin()) * r_m)
-            .map(|v| f64::from(v as f32));
-        // Radial velocity of the true scatterer relative to the sensor (positive: receding).
-        let u = (det.point - origin).normalize();
-        let v_point = f.snap.point_velocity(det.owner, &det.point);
-        let v_r = (v_point - f.sensor_velocity).dot(&u) + rng.gauss(cfg.velocity_noise_mps);
-        let v_ego = f.sensor_velocity.dot(&u);
-        // Ground truth for the measured point, as a point of the surface it came from.
-        let p_world = f.world_from_radar.apply(&p);
-        let next = f.snap.point_next(det.owner, &p_world);
-        let flow = f.radar_next_from_world.apply(&next) - p;
-        let moving = (flow - rigid_flow(&p)).norm() > MOVING_THRESHOLD_M;
-        let object_id = match det.owner {
-            Owner::Static => -1,
-            Owner::Agent(k) => f.track_ids[k as usize] as i32,
-        };
-        points.push(RadarPoint {
-            x: p.x as f32,
-            y: p.y as f32,
-            z: p.z as f32,
-            rcs: det.rcs as f32,
-            v_r: v_r as f32,
-            v_r_compensated: (v_r + v_ego) as f32,
-            time: 0.0,
-        });
-        gt.push(PointGt {
-            flow: [flow.x as f32, flow.y as f32, flow.z as f32],
-            object_id,
-            moving,
-            ghost: false,
-            clutter: false,
-        });
+        let (point, truth) = measure(f, det, rng);
+        points.push(point);
+        gt.push(truth);
     }
     let real = points.len();
-
-    // Multipath ghosts: a real detection mirrored in a façade plane beside the street,
-    // carrying the Doppler of the real target but a weaker RCS.
     let n_ghosts = if real > 0 {
         rng.poisson(cfg.ghost_rate * real as f64)
     } else {
         0
     };
     for _ in 0..n_ghosts {
-        let src = points[rng.random_range(0..real)];
-        let side = if src.y >= 0.0 { 1.0 } else { -1.0 };
-        let wall = side * (src.y.abs() as f64 + rng.uniform(2.0, 8.0));
-        let p =
-            Vec3::new(f64::from(src.x), 2.0 * wall - f64::from(src.y), f64::from(src.z)).map(|v| f64::from(v as f32));
-        if p.norm() > cfg.max_range_m {
-            continue;
+        let src = rng.random_range(0..real);
+        if let Some((point, truth)) = ghost(f, &detections[src], &points[src], rng) {
+            points.push(point);
+            gt.push(truth);
         }
-        let u = (f.world_from_radar.apply(&p) - origin).normalize();
-        let v_r = f64::from(src.v_r) + rng.gauss(0.1);
-        points.push(RadarPoint {
-            x: p.x as f32,
-            y: p.y as f32,
-            z: p.z as f32,
-            rcs: src.rcs - rng.uniform(6.0, 15.0) as f32,
-            v_r: v_r as f32,
-            v_r_compensated: (v_r + f.sensor_velocity.dot(&u)) as f32,
-            time: 0.0,
-        });
-        gt.push(ghost_gt(rigid_flow(&p), false));
     }
-
-    // Clutter: weak false alarms anywhere in the field of view, near-static Doppler.
     let n_clutter = if real > 0 {
         rng.poisson(cfg.clutter_rate * real as f64)
     } else {
         0
     };
     for _ in 0..n_clutter {
-        let az = rng.uniform(-fov, fov);
-        let el = rng.uniform(el_lo, el_hi * 0.5);
-        let r = rng.uniform(2.0, cfg.max_range_m);
-        let p = (Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * r).map(|v| f64::from(v as f32));
-        let u = (f.world_from_radar.apply(&p) - origin).normalize();
-        let v_r = -f.sensor_velocity.dot(&u) + rng.gauss(0.4);
-        points.push(RadarPoint {
-            x: p.x as f32,
-            y: p.y as f32,
-            z: p.z as f32,
-            rcs: rng.uniform(-30.0, -10.0) as f32,
-            v_r: v_r as f32,
-            v_r_compensated: (v_r + f.sensor_velocity.dot(&u)) as f32,
-            time: 0.0,
-        });
-        gt.push(ghost_gt(rigid_flow(&p), true));
+        let (point, truth) = clutter(f, rng);
+        points.push(point);
+        gt.push(truth);
     }
 
     // Real radars report detections in no meaningful order; shuffle so that ghosts are not
@@ -276,6 +206,157 @@ pub fn scan(f: &RadarFrame, rng: &mut impl Rng) -> RadarScan {
     RadarScan { points, gt }
 }
 
+/// A measured real detection: noise in range, azimuth and elevation; the radial velocity of
+/// the scatterer with a precise Gaussian error, or (rarely) a heavy-tailed one; wheels,
+/// pedals and limbs add their own motion (micro-Doppler).
+fn measure(f: &RadarFrame, det: &Detection, rng: &mut impl Rng) -> (RadarPoint, PointGt) {
+    let cfg = f.cfg;
+    let origin = f.world_from_radar.translation();
+    let p_true = f.world_from_radar.inverse().apply(&det.point);
+    let r = p_true.norm();
+    let az = p_true.y.atan2(p_true.x);
+    let el = (p_true.z / r).clamp(-1.0, 1.0).asin();
+    let r_m = (r + rng.gauss(cfg.range_noise_m)).max(0.2);
+    let az_m = az + rng.gauss(cfg.azimuth_noise_deg.to_radians());
+    let el_m = el + rng.gauss(cfg.elevation_noise_deg.to_radians());
+    // Rounded to what the .bin stores, so the ground truth is exact for the file's points.
+    let p =
+        (Vec3::new(el_m.cos() * az_m.cos(), el_m.cos() * az_m.sin(), el_m.sin()) * r_m).map(|v| f64::from(v as f32));
+    // Radial velocity of the true scatterer relative to the sensor (positive: receding).
+    let u = (det.point - origin).normalize();
+    let v_point = f.snap.point_velocity(det.owner, &det.point);
+    let micro = micro_doppler(f, det, &v_point, &u, rng);
+    let outlier = rng.chance(cfg.doppler_outlier_rate);
+    let error = if outlier {
+        rng.laplace(cfg.doppler_outlier_scale_mps)
+    } else {
+        rng.gauss(cfg.velocity_noise_mps)
+    };
+    let v_r = (v_point - f.sensor_velocity).dot(&u) + micro.unwrap_or(0.0) + error;
+    // Ground truth for the measured point, as a point of the surface it came from.
+    let p_world = f.world_from_radar.apply(&p);
+    let next = f.snap.point_next(det.owner, &p_world);
+    let flow = f.radar_next_from_world.apply(&next) - p;
+    let moving = (flow - (f.radar2_from_radar1.apply(&p) - p)).norm() > MOVING_THRESHOLD_M;
+    let object_id = match det.owner {
+        Owner::Static => -1,
+        Owner::Agent(k) => f.track_ids[k as usize] as i32,
+    };
+    let point = radar_point(&p, det.rcs + cfg.rcs_offset_db, v_r, f.sensor_velocity.dot(&u));
+    let truth = PointGt {
+        flow: [flow.x as f32, flow.y as f32, flow.z as f32],
+        object_id,
+        moving,
+        ghost: false,
+        clutter: false,
+        doppler_outlier: outlier,
+        micro_doppler: micro.is_some(),
+    };
+    (point, truth)
+}
+
+fn radar_point(p: &Vec3, rcs: f64, v_r: f64, v_ego: f64) -> RadarPoint {
+    RadarPoint {
+        x: p.x as f32,
+        y: p.y as f32,
+        z: p.z as f32,
+        rcs: rcs as f32,
+        v_r: v_r as f32,
+        v_r_compensated: (v_r + v_ego) as f32,
+        time: 0.0,
+    }
+}
+
+/// Extra radial velocity of a return from a moving part of an agent, `None` elsewhere. The
+/// part moves along the body's heading relative to the body at up to the body's speed
+/// (a wheel's rim runs from 0 to twice the car's speed; a foot or pedal swings through a
+/// similar range), so its Doppler spreads over `(1 ± scale) ·` the body's radial velocity.
+fn micro_doppler(f: &RadarFrame, det: &Detection, v_point: &Vec3, u: &Vec3, rng: &mut impl Rng) -> Option<f64> {
+    let Owner::Agent(k) = det.owner else { return None };
+    let scale = f.cfg.micro_doppler_scale;
+    let local = f
+        .snap
+        .agents
+        .get(k as usize)?
+        .world_from_object
+        .inverse()
+        .apply(&det.point);
+    let body = f.agents.get(k as usize)?;
+    let in_part = match body.class {
+        // Wheel arches: low, within 0.45 m of an axle (at ±1/3 of the length, see `parts`).
+        AgentClass::Car => local.z < 0.6 && (local.x.abs() - 0.33 * body.size.x).abs() < 0.45,
+        // Wheels, cranks and legs below the saddle.
+        AgentClass::Cyclist => local.z < 0.95,
+        // Legs.
+        AgentClass::Pedestrian => local.z < 0.9,
+    };
+    (scale > 0.0 && in_part && v_point.norm() > 0.2).then(|| rng.uniform(-scale, scale) * v_point.dot(u))
+}
+
+/// A multipath ghost of a real detection, reflected by a façade plane beside the street.
+/// Two paths: the double bounce (radar → wall → target → wall → radar) images the target in
+/// the wall, with the mirrored target's Doppler, so a static target's ghost looks static at
+/// the wrong place; the mixed path (radar → target → wall → radar) arrives from the wall
+/// side at the mean of the two path lengths and carries the mean of the two Dopplers, which
+/// for a static target is `½ v_ego · (u_mirror − u_direct)`: large off-box Doppler.
+fn ghost(f: &RadarFrame, det: &Detection, src: &RadarPoint, rng: &mut impl Rng) -> Option<(RadarPoint, PointGt)> {
+    let cfg = f.cfg;
+    let origin = f.world_from_radar.translation();
+    let rot = f.world_from_radar.rotation();
+    let s = Vec3::new(f64::from(src.x), f64::from(src.y), f64::from(src.z));
+    let side = if s.y >= 0.0 { 1.0 } else { -1.0 };
+    let wall = side * (s.y.abs() + rng.uniform(2.0, 8.0));
+    let mirror = |v: Vec3| Vec3::new(v.x, -v.y, v.z);
+    let g = Vec3::new(s.x, 2.0 * wall - s.y, s.z);
+    let v_s = f.snap.point_velocity(det.owner, &det.point);
+    // Mirror the target's world velocity in the (radar-frame) wall plane.
+    let v_g = rot * mirror(rot.transpose() * v_s);
+    let u_s = rot * s.normalize();
+    let u_g = rot * g.normalize();
+    let mixed = rng.chance(cfg.ghost_mixed_path_fraction);
+    let (p, v_r) = if mixed {
+        let range = 0.5 * (s.norm() + g.norm());
+        let v_r = 0.5 * ((v_s - f.sensor_velocity).dot(&u_s) + (v_g - f.sensor_velocity).dot(&u_g));
+        (g.normalize() * range, v_r)
+    } else {
+        (g, (v_g - f.sensor_velocity).dot(&u_g))
+    };
+    let p = p.map(|v| f64::from(v as f32));
+    if p.norm() > cfg.max_range_m {
+        return None;
+    }
+    let u = (f.world_from_radar.apply(&p) - origin).normalize();
+    let v_r = v_r + rng.gauss(cfg.velocity_noise_mps);
+    let rcs = f64::from(src.rcs) - rng.uniform(6.0, 15.0);
+    let point = radar_point(&p, rcs, v_r, f.sensor_velocity.dot(&u));
+    Some((point, ghost_gt(f.radar2_from_radar1.apply(&p) - p, false)))
+}
+
+/// Clutter: a weak false alarm anywhere in the field of view. Most clutter sits at the
+/// Doppler of the static world (sidelobes of strong static returns); a share carries a
+/// Doppler of its own (swaying foliage, rain, spurious range–Doppler cells).
+fn clutter(f: &RadarFrame, rng: &mut impl Rng) -> (RadarPoint, PointGt) {
+    let cfg = f.cfg;
+    let fov = cfg.azimuth_fov_deg.to_radians();
+    let (el_lo, el_hi) = (
+        cfg.elevation_fov_deg[0].to_radians(),
+        cfg.elevation_fov_deg[1].to_radians(),
+    );
+    let az = rng.uniform(-fov, fov);
+    let el = rng.uniform(el_lo, el_hi * 0.5);
+    let r = rng.uniform(2.0, cfg.max_range_m);
+    let p = (Vec3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin()) * r).map(|v| f64::from(v as f32));
+    let u = (f.world_from_radar.apply(&p) - f.world_from_radar.translation()).normalize();
+    let v_ego = f.sensor_velocity.dot(&u);
+    let own = if rng.chance(cfg.clutter_doppler_fraction) {
+        rng.uniform(-cfg.clutter_doppler_max_mps, cfg.clutter_doppler_max_mps)
+    } else {
+        rng.gauss(cfg.velocity_noise_mps)
+    };
+    let point = radar_point(&p, rng.uniform(-30.0, -10.0), own - v_ego, v_ego);
+    (point, ghost_gt(f.radar2_from_radar1.apply(&p) - p, true))
+}
+
 fn ghost_gt(flow: Vec3, clutter: bool) -> PointGt {
     PointGt {
         flow: [flow.x as f32, flow.y as f32, flow.z as f32],
@@ -283,5 +364,7 @@ fn ghost_gt(flow: Vec3, clutter: bool) -> PointGt {
         moving: false,
         ghost: true,
         clutter,
+        doppler_outlier: false,
+        micro_doppler: false,
     }
 }

@@ -63,6 +63,11 @@ pub(crate) trait RngExt: Rng {
     fn gauss(&mut self, sigma: f64) -> f64 {
         if sigma > 0.0 { sigma * self.normal() } else { 0.0 }
     }
+    /// Laplace (double exponential) with scale `b`: the heavy-tailed Doppler error.
+    fn laplace(&mut self, b: f64) -> f64 {
+        let u = self.random::<f64>() - 0.5;
+        -b * u.signum() * (1.0 - 2.0 * u.abs()).max(f64::MIN_POSITIVE).ln()
+    }
     /// True with probability `p`.
     fn chance(&mut self, p: f64) -> bool {
         self.random::<f64>() < p

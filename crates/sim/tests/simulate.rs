@@ -163,28 +163,60 @@ fn radar_statistics_land_in_the_vod_bands() {
     );
     assert!((15.0..=35.0).contains(&s.median_range_m), "range {}", s.median_range_m);
     assert!(s.fraction_beyond_50m > 0.08 && s.max_range_m > 90.0);
-    assert!(s.fraction_ghost > 0.0 && s.fraction_ghost < 0.1);
+    assert!(
+        s.fraction_ghost > 0.0 && s.fraction_ghost < 0.25,
+        "ghosts {}",
+        s.fraction_ghost
+    );
     assert!(s.box_mask_agreement >= 0.99, "agreement {}", s.box_mask_agreement);
     assert!(s.box_flow_mean_error_m < 0.01);
-    // v_r: static points ahead of a forward-moving car approach the sensor.
+    // v_r: static points ahead of a forward-moving car approach the sensor; the compensated
+    // radial velocity of a clean static return is precise (σ 0.01 m/s), and only the returns
+    // flagged as Doppler outliers in `sim_gt/` carry the heavy tail.
     let layout = VodLayout::new(dir.path());
-    let mut approaching = 0;
-    let mut static_ahead = 0;
+    let (mut approaching, mut static_ahead) = (0, 0);
+    let (mut real, mut outliers, mut large_outliers) = (0usize, 0usize, 0usize);
     for f in 0..40 {
         let gt = read_frame_gt(dir.path(), f).unwrap();
-        if gt.meta.ego_speed_mps < 2.0 {
-            continue;
-        }
         let pts = read_radar_bin(&layout.radar_scan(f)).unwrap().points;
         for (p, g) in pts.iter().zip(&gt.points) {
-            if !g.moving && !g.ghost && p.x > 10.0 && p.y.abs() < p.x * 0.3 {
+            if g.ghost {
+                assert!(!g.doppler_outlier && !g.micro_doppler && g.object_id == -1);
+                continue;
+            }
+            real += 1;
+            outliers += usize::from(g.doppler_outlier);
+            if g.doppler_outlier {
+                large_outliers += usize::from(p.v_r_compensated.abs() > 0.3);
+                continue;
+            }
+            assert!(
+                !g.micro_doppler || (g.object_id >= 0 && g.moving),
+                "micro-Doppler off a mover"
+            );
+            if !g.moving {
+                assert!(
+                    p.v_r_compensated.abs() < 0.06,
+                    "clean static return at {}",
+                    p.v_r_compensated
+                );
+            }
+            if !g.moving && gt.meta.ego_speed_mps >= 2.0 && p.x > 10.0 && p.y.abs() < p.x * 0.3 {
                 static_ahead += 1;
                 approaching += usize::from(p.v_r < 0.0);
-                assert!(p.v_r_compensated.abs() < 0.5, "compensated {}", p.v_r_compensated);
             }
         }
     }
     assert!(approaching as f64 > 0.95 * static_ahead as f64 && static_ahead > 100);
+    let rate = outliers as f64 / real as f64;
+    assert!(
+        (config.radar.doppler_outlier_rate - rate).abs() < 0.02,
+        "outlier rate {rate}"
+    );
+    // Laplace with a 1 m/s scale: P(|e| > 0.3) = e^-0.3 ≈ 0.74 (less a little, for static
+    // returns whose compensated velocity is the error itself).
+    let tail = large_outliers as f64 / outliers as f64;
+    assert!((0.65..0.82).contains(&tail), "outlier tail {tail}");
 }
 
 #[test]

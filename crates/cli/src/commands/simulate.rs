@@ -8,7 +8,7 @@ use crate::logging;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Size of the log: tiny (seconds, for tests), demo (minutes of training data), vod-like (full rig).
+    /// Size of the log: tiny (seconds, for tests), demo (minutes of training data), vod-like (full rig), study (ranks methods: 14 clips, 1,032 train pairs).
     #[arg(long, default_value = "demo")]
     preset: Preset,
     /// Seed of every random choice; the same seed gives byte-identical output.
