@@ -26,7 +26,7 @@ pub use frame::{RadarFrame, filter_radar_points, keeps_radar_point, load_frame};
 pub use pair::build_sample;
 pub use prepare::{PrepareError, PrepareOptions, PrepareReport, Progress, prepare};
 pub use quality::{LabelConfusion, PseudoLabelQuality, pseudo_label_quality};
-pub use radar_stats::{RadarStats, RadarStatsError, RadarStatsParams, RadarStatsRequest, radar_stats};
+pub use radar_stats::{RadarStats, RadarStatsError, RadarStatsParams, RadarStatsRequest, log_clips, radar_stats};
 pub use resample::{resample_indices, resample_sample, sample_rng};
 pub use sample::{PairPlace, Sample, SampleError, SampleInfo, cloud_xyz, point_xyz};
 pub use stats::{Distribution, SplitSummary};

@@ -143,6 +143,18 @@ struct StatFrame {
     time: Option<f64>,
 }
 
+/// The clip list of a log for the statistics: `split_file` when given, else `ROOT/splits.toml`
+/// when the log has one (the simulator writes it), else none (consecutive frame ids pair up;
+/// CMFlow's built-in VoD split is not assumed, since a log may hold frames outside it).
+pub fn log_clips(root: &Path, split_file: Option<&Path>) -> Result<Option<ClipSet>, VodError> {
+    let beside = root.join(cmflow_vod::LOG_SPLIT_FILE);
+    match split_file {
+        Some(path) => ClipSet::read(path).map(Some),
+        None if beside.is_file() => ClipSet::read(&beside).map(Some),
+        None => Ok(None),
+    }
+}
+
 /// Computes the statistics of the requested frames.
 pub fn radar_stats(req: &RadarStatsRequest) -> Result<RadarStats, RadarStatsError> {
     let layout = VodLayout::new(&req.root);

@@ -40,6 +40,34 @@ pub struct Args {
 const DONE_MARKER: &str = "simulation-complete.toml";
 const SUMMARY_FILE: &str = "sim_summary.json";
 
+/// What changed in the simulated radar, for readers of earlier reports.
+const RADAR_MODEL_NOTE: &str = "Radar Doppler model: precise on clean returns (0.01 m/s) with a heavy tail \
+(Doppler outliers, multipath ghosts with their path's Doppler, clutter with its own, micro-Doppler of wheels \
+and limbs), calibrated against real VoD frames (crates/sim/README.md). It replaced a Gaussian 0.06 m/s model \
+on 2026-12-17; since then the odometer label S^v errs as on real data (moving IoU about 60 % instead of 91 %) \
+and the demo's numbers differ from earlier reports.";
+
+/// `cmflow radar-stats` of the simulated log, or why it could not be computed (the report is
+/// still written).
+fn radar_stats_text(sim_dir: &Path) -> String {
+    let clips = match cmflow_samples::log_clips(sim_dir, None) {
+        Ok(clips) => clips,
+        Err(e) => return format!("not available: {e}"),
+    };
+    let request = cmflow_samples::RadarStatsRequest {
+        root: sim_dir.to_path_buf(),
+        clips,
+        split: None,
+        frames: None,
+        prepare: cmflow_samples::PrepareConfig::default(),
+        params: cmflow_samples::RadarStatsParams::default(),
+    };
+    match cmflow_samples::radar_stats(&request) {
+        Ok(stats) => super::radar_stats::render(&stats),
+        Err(e) => format!("not available: {e}"),
+    }
+}
+
 fn simulate_once(args: &Args, sim_dir: &Path) -> anyhow::Result<SimSummary> {
     let config = resolve_config(args.preset, args.seed, None)?;
     let marker = sim_dir.join(DONE_MARKER);
@@ -217,7 +245,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         store: &store.display().to_string(),
         store_summaries: &report.summaries.iter().map(ToString::to_string).collect::<Vec<_>>(),
         sim_dir: &sim_dir.display().to_string(),
-        sim_summary: summary.to_string(),
+        sim_summary: format!(
+            "{summary}\n\n{RADAR_MODEL_NOTE}\n\n`cmflow radar-stats` of the log:\n{}",
+            radar_stats_text(&sim_dir)
+        ),
     });
     let report_path = args.out.join("report.md");
     write_atomic(&report_path, md.as_bytes())?;

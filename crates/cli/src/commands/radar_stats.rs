@@ -1,8 +1,8 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use cmflow_samples::{PrepareConfig, RadarStats, RadarStatsParams, RadarStatsRequest, radar_stats};
-use cmflow_vod::{ClipSet, FrameId, LOG_SPLIT_FILE, Split};
+use cmflow_samples::{PrepareConfig, RadarStats, RadarStatsParams, RadarStatsRequest, log_clips, radar_stats};
+use cmflow_vod::{FrameId, Split};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -40,12 +40,7 @@ fn parse_frames(s: &str) -> Result<(FrameId, FrameId), String> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let beside = args.root.join(LOG_SPLIT_FILE);
-    let clips = match &args.split_file {
-        Some(path) => Some(ClipSet::read(path)?),
-        None if beside.is_file() => Some(ClipSet::read(&beside)?),
-        None => None,
-    };
+    let clips = log_clips(&args.root, args.split_file.as_deref())?;
     let prepare = match &args.config {
         Some(path) => super::read_config(path)?,
         None => PrepareConfig::default(),
@@ -67,7 +62,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn render(s: &RadarStats) -> String {
+/// The statistics as an aligned two-column table (also in the demo report).
+pub fn render(s: &RadarStats) -> String {
     let pct = |v: Option<f64>| v.map_or("–".into(), |v| format!("{:.1} %", 100.0 * v));
     let spread = |v: Option<cmflow_samples::radar_stats::Spread>, unit: &str| {
         v.map_or("–".into(), |v| {
