@@ -161,11 +161,17 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
         report.contains("## Test split results") && report.contains("## Sample store"),
         "{report}"
     );
-    // Prose paragraphs read as prose: no source-code indentation leaked into a sentence.
-    for line in report
-        .lines()
-        .filter(|l| !l.starts_with(['|', ' ']) && !l.contains("clips"))
-    {
+    // Prose paragraphs read as prose: no source-code indentation leaked into a sentence
+    // (tables and fenced blocks, aligned on purpose, excepted).
+    let mut fenced = false;
+    for line in report.lines() {
+        if line.starts_with("```") {
+            fenced = !fenced;
+            continue;
+        }
+        if fenced || line.starts_with(['|', ' ']) || line.contains("clips") {
+            continue;
+        }
         assert!(!line.contains("   "), "{line}");
     }
     // The results table parses and has one finite EPE per method.

@@ -118,6 +118,10 @@ pub struct EgoConfig {
 pub struct StreetConfig {
     /// Straight segment length range, metres (default 40–140).
     pub straight_length_range_m: [f64; 2],
+    /// The straight the ego starts on runs at least this far ahead of it, metres (default 70:
+    /// a clip of a minute or less then stays on one straight street; the `study` preset sets
+    /// 10, so that its clips turn).
+    pub straight_ahead_at_start_m: f64,
     /// Curve radius range, metres (default 18–60).
     pub curve_radius_range_m: [f64; 2],
     /// Curve turning angle range (absolute), degrees (default 20–90).
@@ -366,6 +370,7 @@ impl Default for StreetConfig {
     fn default() -> Self {
         Self {
             straight_length_range_m: [40.0, 140.0],
+            straight_ahead_at_start_m: 70.0,
             curve_radius_range_m: [18.0, 60.0],
             curve_angle_range_deg: [20.0, 90.0],
             intersection_spacing_range_m: [70.0, 160.0],
@@ -534,8 +539,10 @@ impl SimConfig {
                 ];
                 c.clips.lengths = splits.iter().map(|s| if *s == Train { 130 } else { 110 }).collect();
                 c.clips.splits = splits.to_vec();
-                // Shorter straights: most clips of 45–60 m of driving then hold a turn.
+                // The first bend comes 10–60 m after the start and straights are short, so
+                // most clips of 45–60 m of driving hold a turn.
                 c.street.straight_length_range_m = [20.0, 60.0];
+                c.street.straight_ahead_at_start_m = 10.0;
                 c.camera.scale = 0.5;
                 // Exact optical flow at this size is 4.7 MB a frame (8 GB for the log); turn
                 // it on with `[gt] optical_flow = true` to score an optical-flow estimator.
@@ -716,6 +723,10 @@ impl SimConfig {
         ] {
             check(v.is_finite() && (0.0..=100.0).contains(&v), format!("{name} in 0–100"));
         }
+        check(
+            s.straight_ahead_at_start_m.is_finite() && (0.0..=1000.0).contains(&s.straight_ahead_at_start_m),
+            "street.straight_ahead_at_start_m in 0–1000".into(),
+        );
         check(
             s.pole_spacing_m.is_finite() && s.pole_spacing_m >= 2.0,
             "street.pole_spacing_m ≥ 2".into(),

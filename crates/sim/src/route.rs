@@ -57,7 +57,9 @@ impl Route {
     /// A route at least `min_length` long, starting at the origin heading along +x:
     /// straights alternating with curves whose direction keeps the overall heading within
     /// about ±90° of the start, so the street never folds back onto itself.
-    pub fn generate(cfg: &StreetConfig, min_length: f64, rng: &mut impl Rng) -> Self {
+    /// A route of at least `min_length` metres whose first straight is at least
+    /// `first_straight` metres long (the ego starts on it).
+    pub fn generate(cfg: &StreetConfig, min_length: f64, first_straight: f64, rng: &mut impl Rng) -> Self {
         let mut segments = Vec::new();
         let (mut s, mut x, mut y, mut heading) = (0.0, 0.0, 0.0, 0.0);
         let mut straight = true;
@@ -67,7 +69,7 @@ impl Route {
             let (length, curvature) = if straight {
                 let mut l = rng.uniform_in(cfg.straight_length_range_m);
                 if first {
-                    l = l.max(min_length.min(220.0));
+                    l = l.max(first_straight.min(min_length));
                     first = false;
                 }
                 (l, 0.0)
@@ -174,7 +176,7 @@ mod tests {
     #[test]
     fn centreline_is_continuous_and_unit_speed() {
         let cfg = StreetConfig::default();
-        let route = Route::generate(&cfg, 800.0, &mut clip_stream(5, 0, Stream::Route));
+        let route = Route::generate(&cfg, 800.0, 220.0, &mut clip_stream(5, 0, Stream::Route));
         assert!(route.length() >= 800.0);
         let mut prev = route.centre(-10.0);
         let ds = 0.05;
@@ -187,6 +189,22 @@ mod tests {
             assert!(dh < 0.01, "heading jumps at s = {s}");
             prev = p;
             s += ds;
+        }
+    }
+
+    #[test]
+    fn the_study_presets_routes_bend_soon_after_the_start() {
+        // The ego starts 150 m along the route and drives about 50 m in a `study` clip.
+        let street = crate::SimConfig::preset(crate::Preset::Study, 1).street;
+        for seed in 0..20 {
+            let first = 150.0 + street.straight_ahead_at_start_m;
+            let route = Route::generate(&street, 400.0, first, &mut clip_stream(seed, 0, Stream::Route));
+            assert!(route.max_curvature(150.0, 220.0) > 0.0, "seed {seed}: no bend");
+            assert_eq!(
+                route.max_curvature(0.0, first - 0.1),
+                0.0,
+                "seed {seed}: the start is straight"
+            );
         }
     }
 

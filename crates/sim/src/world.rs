@@ -69,6 +69,7 @@ impl ClipWorld {
         let route = Route::generate(
             &cfg.street,
             route_length,
+            EGO_START_S + cfg.street.straight_ahead_at_start_m,
             &mut clip_stream(cfg.seed, index, Stream::Route),
         );
         let street = build_street(

@@ -246,7 +246,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         store_summaries: &report.summaries.iter().map(ToString::to_string).collect::<Vec<_>>(),
         sim_dir: &sim_dir.display().to_string(),
         sim_summary: format!(
-            "{summary}\n\n{RADAR_MODEL_NOTE}\n\n`cmflow radar-stats` of the log:\n{}",
+            // The report fences this text; the note is prose between two fenced blocks.
+            "{summary}\n```\n\n{RADAR_MODEL_NOTE}\n\n`cmflow radar-stats` of the log:\n\n```\n{}",
             radar_stats_text(&sim_dir)
         ),
     });
