@@ -130,6 +130,8 @@ pub enum RadarStatsError {
     NoFrames(PathBuf),
     #[error("--split needs a clip list (a split file or a splits.toml beside the log)")]
     SplitWithoutClips,
+    #[error("{dir}: none of the log's radar frames lies in the clips asked for{}", split.map_or(String::new(), |s| format!(" (split {})", s.name())))]
+    NoFramesInClips { dir: PathBuf, split: Option<Split> },
 }
 
 /// One filtered frame with what the statistics need.
@@ -223,6 +225,9 @@ fn frame_groups(req: &RadarStatsRequest, layout: &VodLayout) -> Result<Vec<Vec<F
                 .collect()
         }
     };
+    if groups.is_empty() {
+        return Err(RadarStatsError::NoFramesInClips { dir, split: req.split });
+    }
     Ok(groups)
 }
 
@@ -594,8 +599,25 @@ mod tests {
         assert_eq!(only_first.frames, 1);
         let empty = radar_stats(&RadarStatsRequest {
             frames: Some((5, 6)),
-            ..request
+            ..request.clone()
         });
         assert!(matches!(empty, Err(RadarStatsError::NoFrames(_))));
+        // Clips that hold none of the log's frames.
+        let far = [
+            ("a", 5000, 5001, "train"),
+            ("b", 5002, 5003, "val"),
+            ("c", 5004, 5010, "test"),
+        ];
+        let clips = crate::fixture::split_file(dir.path(), &far).unwrap();
+        let outside = radar_stats(&RadarStatsRequest {
+            clips: Some(clips),
+            split: Some(Split::Test),
+            frames: None,
+            ..request
+        });
+        assert!(
+            matches!(outside, Err(RadarStatsError::NoFramesInClips { .. })),
+            "{outside:?}"
+        );
     }
 }

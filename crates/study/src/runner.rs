@@ -1,9 +1,13 @@
-//! Runs a plan one (config, seed) after another, resumably: every finished run's rows are in
-//! `results.jsonl` (rewritten atomically after each run), an interrupted training continues
-//! from its last epoch (`cmflow_nn::train` resume), so a killed study rerun with the same
-//! command ends with the same numbers as an uninterrupted one (CPU).
+//! Runs a plan's (config, seed) runs, one after another or `jobs` at a time, resumably: every
+//! finished run's rows are in `results.jsonl` (rewritten atomically after each run, in plan
+//! order), an interrupted training continues from its last epoch (`cmflow_nn::train`
+//! resume), so a killed study rerun with the same command ends with the same numbers as an
+//! uninterrupted one (CPU). Runs are independent and each is deterministic, so running two
+//! at once (one training keeps about 1.2 of 2 cores busy) changes no number.
 
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use cmflow_eval::{Summary, TrajectoryMetrics};
@@ -46,11 +50,13 @@ pub enum StudyProgress<'a> {
         eta_seconds: Option<f64>,
     },
     /// A finished run found in `results.jsonl`.
-    Skipped {
+    Skipped { config: &'a str, seed: u64 },
+    /// A training event of one run (runs may train side by side with `jobs` > 1).
+    Training {
         config: &'a str,
         seed: u64,
+        event: TrainProgress,
     },
-    Training(TrainProgress),
 }
 
 /// Options of a study call that are not part of the study.
@@ -58,6 +64,8 @@ pub enum StudyProgress<'a> {
 pub struct StudyOptions {
     /// Stop after this many runs of this call (tests use it to interrupt a study).
     pub max_runs: Option<usize>,
+    /// Runs trained at the same time (0 and 1: one after another).
+    pub jobs: usize,
 }
 
 /// File names inside a study folder.
@@ -74,7 +82,7 @@ pub fn run_study(
     std::fs::create_dir_all(out).map_err(|e| StudyError::io(out, e))?;
     check_same_plan(plan, out)?;
     let results_path = out.join(RESULTS_FILE);
-    let mut rows: Vec<ResultRow> = if results_path.is_file() {
+    let rows: Vec<ResultRow> = if results_path.is_file() {
         cmflow_nn::train::checkpoint::read_jsonl(&results_path).map_err(|e| StudyError::Results {
             path: results_path.clone(),
             message: e.to_string(),
@@ -84,8 +92,7 @@ pub fn run_study(
     };
     let splits = load_splits(&plan.store, &plan.splits)?;
     let runs = plan.runs();
-    let started = Instant::now();
-    let mut done_here = 0usize;
+    let mut pending = Vec::new();
     for (index, (config, seed)) in runs.iter().enumerate() {
         if plan
             .splits
@@ -96,29 +103,76 @@ pub fn run_study(
                 config: &config.name,
                 seed: *seed,
             });
-            continue;
+        } else {
+            pending.push(index);
         }
-        if options.max_runs.is_some_and(|m| done_here >= m) {
-            break;
-        }
-        let remaining = runs.len() - index;
-        progress(StudyProgress::RunStart {
-            index,
-            total: runs.len(),
-            config: &config.name,
-            seed: *seed,
-            eta_seconds: (done_here > 0).then(|| started.elapsed().as_secs_f64() / done_here as f64 * remaining as f64),
-        });
-        let new = run_one(plan, config, *seed, &splits, out, progress)?;
-        rows.retain(|r| !(r.config == config.name && r.seed == *seed));
-        rows.extend(new);
-        cmflow_nn::train::checkpoint::write_jsonl(&results_path, &rows).map_err(|e| StudyError::Results {
-            path: results_path.clone(),
-            message: e.to_string(),
-        })?;
-        done_here += 1;
     }
+    pending.truncate(options.max_runs.unwrap_or(usize::MAX));
+    let started = Instant::now();
+    let state = Mutex::new((rows, 0usize));
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let worker = || -> Result<(), StudyError> {
+        while !failed.load(Ordering::Relaxed) {
+            let Some(&index) = pending.get(next.fetch_add(1, Ordering::Relaxed)) else {
+                return Ok(());
+            };
+            let (config, seed) = &runs[index];
+            let done = state.lock().map_or(0, |s| s.1);
+            let left = pending.len() - done;
+            progress(StudyProgress::RunStart {
+                index,
+                total: runs.len(),
+                config: &config.name,
+                seed: *seed,
+                eta_seconds: (done > 0).then(|| started.elapsed().as_secs_f64() / done as f64 * left as f64),
+            });
+            let new = run_one(plan, config, *seed, &splits, out, progress).inspect_err(|_| {
+                failed.store(true, Ordering::Relaxed);
+            })?;
+            let mut guard = state.lock().map_err(|_| StudyError::Results {
+                path: results_path.clone(),
+                message: "a run panicked while holding the results".into(),
+            })?;
+            let (rows, done) = &mut *guard;
+            rows.retain(|r| !(r.config == config.name && r.seed == *seed));
+            rows.extend(new);
+            sort_in_plan_order(rows, &runs, &plan.splits);
+            cmflow_nn::train::checkpoint::write_jsonl(&results_path, rows).map_err(|e| StudyError::Results {
+                path: results_path.clone(),
+                message: e.to_string(),
+            })?;
+            *done += 1;
+        }
+        Ok(())
+    };
+    let jobs = options.jobs.clamp(1, pending.len().max(1));
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..jobs).map(|_| scope.spawn(worker)).collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
+            .collect::<Result<Vec<()>, StudyError>>()
+    })?;
+    let (rows, _) = state.into_inner().map_err(|_| StudyError::Results {
+        path: results_path.clone(),
+        message: "a run panicked while holding the results".into(),
+    })?;
     Ok(rows)
+}
+
+/// Rows in the order of the plan's runs and splits (runs finish in any order with `jobs` > 1;
+/// rows of runs the plan no longer lists go last, as they were).
+fn sort_in_plan_order(rows: &mut [ResultRow], runs: &[(&StudyConfig, u64)], splits: &[Split]) {
+    let key = |r: &ResultRow| {
+        let run = runs
+            .iter()
+            .position(|(c, s)| c.name == r.config && *s == r.seed)
+            .unwrap_or(usize::MAX);
+        let split = splits.iter().position(|s| *s == r.split).unwrap_or(usize::MAX);
+        (run, split)
+    };
+    rows.sort_by_key(key);
 }
 
 fn has_row(rows: &[ResultRow], config: &str, seed: u64, split: Split) -> bool {
@@ -185,7 +239,13 @@ fn run_one(
                 ..(**base).clone()
             };
             let run = run_dir(out, &config.name, seed);
-            let on_train = |p| progress(StudyProgress::Training(p));
+            let on_train = |event| {
+                progress(StudyProgress::Training {
+                    config: &config.name,
+                    seed,
+                    event,
+                })
+            };
             let report = train_or_resume(&cfg, &plan.store, &run, &on_train).map_err(|e| StudyError::Train {
                 run: run.clone(),
                 message: e.to_string(),

@@ -81,7 +81,16 @@ fn an_interrupted_study_ends_with_the_numbers_of_an_uninterrupted_one() {
     // Interrupted after the first run, then inside the second run's training (its first epoch
     // done, as a kill after epoch 0 leaves it), then rerun to the end.
     let out = dir.path().join("interrupted");
-    let first = run_study(&plan, &out, &StudyOptions { max_runs: Some(1) }, &|_| {}).unwrap();
+    let first = run_study(
+        &plan,
+        &out,
+        &StudyOptions {
+            max_runs: Some(1),
+            jobs: 1,
+        },
+        &|_| {},
+    )
+    .unwrap();
     assert_eq!(first.len(), 2);
     let Recipe::Train(cfg) = &plan.configs[0].recipe else {
         panic!("cmflow trains")
@@ -101,6 +110,14 @@ fn an_interrupted_study_ends_with_the_numbers_of_an_uninterrupted_one() {
     .unwrap();
     assert_eq!(skipped.into_inner(), 1, "the finished run is not run again");
     assert_eq!(numbers(&rest), numbers(&whole));
+
+    // Two runs at a time: the same rows, in the same order.
+    let parallel = StudyOptions {
+        max_runs: None,
+        jobs: 2,
+    };
+    let side_by_side = run_study(&plan, &dir.path().join("parallel"), &parallel, &|_| {}).unwrap();
+    assert_eq!(numbers(&side_by_side), numbers(&whole));
 
     // The report has every config with its seeds, a paired table and a chart per split.
     let report = render_study_report(&plan, &rest);

@@ -13,7 +13,8 @@ pub struct Args {
     /// frame of the log (consecutive frame ids are paired).
     #[arg(long)]
     split_file: Option<PathBuf>,
-    /// Only the clips of this split (train, val or test; needs a clip list).
+    /// Only the clips of this split (train, val or test), from the clip list; a log without
+    /// one takes CMFlow's View-of-Delft split.
     #[arg(long)]
     split: Option<Split>,
     /// Only frames in this inclusive range, `A..B`.
@@ -40,7 +41,14 @@ fn parse_frames(s: &str) -> Result<(FrameId, FrameId), String> {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let clips = log_clips(&args.root, args.split_file.as_deref())?;
+    let clips = match (log_clips(&args.root, args.split_file.as_deref())?, args.split) {
+        // A split asked of a log without a clip list: CMFlow's View-of-Delft split.
+        (None, Some(_)) => {
+            tracing::info!("clips and split: CMFlow's View-of-Delft split (built in)");
+            Some(cmflow_vod::builtin_cmflow_clips())
+        }
+        (clips, _) => clips,
+    };
     let prepare = match &args.config {
         Some(path) => super::read_config(path)?,
         None => PrepareConfig::default(),

@@ -21,6 +21,11 @@ pub struct Args {
     /// Use this sample store instead of the plan's.
     #[arg(long)]
     store: Option<PathBuf>,
+    /// Train this many runs at the same time (one training keeps about 1.2 of 2 cores busy;
+    /// 2 on a 2-core machine finishes a study sooner with the same numbers). With more than
+    /// one, each epoch prints one line and there are no progress bars.
+    #[arg(long, default_value_t = 1)]
+    jobs: usize,
 }
 
 fn minutes(seconds: f64) -> String {
@@ -45,20 +50,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             seed,
             eta_seconds,
         } => {
-            if let Ok(mut p) = printer.lock() {
+            if let (Ok(mut p), 1) = (printer.lock(), args.jobs) {
                 *p = EpochPrinter::new(&format!("{config}/{seed}"));
             }
             let eta = eta_seconds.map_or(String::new(), |s| format!(", about {} left", minutes(s)));
             println!("run {}/{total}: {config}, seed {seed}{eta}", index + 1);
         }
         StudyProgress::Skipped { config, seed } => println!("done before: {config}, seed {seed}"),
-        StudyProgress::Training(p) => {
+        StudyProgress::Training { config, seed, event } if args.jobs > 1 => {
+            if let cmflow_nn::train::TrainProgress::EpochEnd(log) = event {
+                let val = log
+                    .val
+                    .map_or("no validation".into(), |v| format!("val RNE {:.4} m", v.rne));
+                println!(
+                    "{config}/{seed} epoch {:>3}  train loss {:.4}  {val}  ({:.1} s)",
+                    log.epoch, log.train.total, log.seconds
+                );
+            }
+        }
+        StudyProgress::Training { event, .. } => {
             if let Ok(printer) = printer.lock() {
-                printer.handle(p);
+                printer.handle(event);
             }
         }
     };
-    let rows = run_study(&plan, &args.out, &StudyOptions::default(), &on_progress);
+    let options = StudyOptions {
+        max_runs: None,
+        jobs: args.jobs,
+    };
+    let rows = run_study(&plan, &args.out, &options, &on_progress);
     crate::logging::clear_progress();
     let rows = rows.with_context(|| format!("study {}", args.plan.display()))?;
     write_study_report(&plan, &rows, &args.out)?;
