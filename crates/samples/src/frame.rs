@@ -146,7 +146,8 @@ fn read_annotations(file: &AnnotationFile) -> Result<Option<Vec<ObjectLabel>>, V
     }
 }
 
-fn place_boxes(
+/// A frame's labels with the transforms that place them in its radar coordinates.
+pub(crate) fn place_boxes(
     layout: &VodLayout,
     frame: FrameId,
     radar: &Calibration,

@@ -32,7 +32,7 @@ use cmflow_vod::{
 use serde::{Deserialize, Serialize};
 
 use crate::PrepareConfig;
-use crate::frame::{frame_image_size, keeps_radar_point};
+use crate::frame::{frame_image_size, keeps_radar_point, place_boxes};
 
 /// The thresholds of the statistics (the definitions by default).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -286,17 +286,16 @@ fn radar_boxes(
     labels: Vec<ObjectLabel>,
     margin: f64,
 ) -> Result<Vec<(ObjectLabel, OrientedBox)>, VodError> {
-    let lidar = read_calib(&layout.lidar_calib(frame))?;
-    let radar_from_lidar = radar.camera_from_sensor.inverse() * lidar.camera_from_sensor;
-    let radar_from_camera = radar.sensor_from_rect();
-    Ok(labels
+    let placed = place_boxes(layout, frame, radar, labels)?;
+    Ok(placed
+        .labels
         .into_iter()
         .filter(|l| l.class != ObjectClass::DontCare)
         .map(|l| {
             let mut b = OrientedBox::from_camera_label(
                 &l.camera_box(),
-                &radar_from_camera,
-                &radar_from_lidar.rotation(),
+                &placed.radar_from_camera,
+                &placed.radar_from_lidar_rotation,
                 BoxCentre::BottomCentre,
             );
             b.extent += Vec3::repeat(2.0 * margin);
