@@ -363,6 +363,7 @@ fn bench_prints_one_json_object_with_the_documented_keys() {
         let v = report[key].as_f64().unwrap_or(f64::NAN);
         assert!(v.is_finite() && v > 0.0, "{key} = {v}");
     }
+    assert_eq!(report["device"], "cpu (flex)");
 }
 
 /// A tmpfs mounted for one test (needs root, as CI has); unmounted when dropped.

@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::batch::pair_input;
 use crate::error::NnError;
 use crate::model::{ForwardOptions, ModelConfig, ModelKind, Network, SizePreset};
+use crate::train::DeviceChoice;
 
 /// What to time.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -31,6 +32,12 @@ pub struct BenchConfig {
     /// Untimed runs before each measurement.
     pub warmup: usize,
     pub model: ModelKind,
+    /// CPU (flex) or GPU (wgpu, with the `gpu` feature).
+    #[serde(default)]
+    pub device: DeviceChoice,
+    /// Time the factorised formulation only (the direct one's fields are then `None`).
+    #[serde(default)]
+    pub factorised_only: bool,
 }
 
 impl Default for BenchConfig {
@@ -42,6 +49,8 @@ impl Default for BenchConfig {
             iters: 5,
             warmup: 1,
             model: ModelKind::Cmflow,
+            device: DeviceChoice::Cpu,
+            factorised_only: false,
         }
     }
 }
@@ -60,8 +69,9 @@ pub struct BenchReport {
     pub infer_ms: f64,
     /// Training step at `batch`, factorised, ms.
     pub train_step_ms: f64,
-    pub infer_direct_ms: f64,
-    pub train_step_direct_ms: f64,
+    /// The direct formulation's times (`None` with `factorised_only`).
+    pub infer_direct_ms: Option<f64>,
+    pub train_step_direct_ms: Option<f64>,
     /// Multiply–accumulates of one forward pass per frame pair (factorised form).
     pub macs_per_pair: u64,
     /// Achieved GFLOP/s (2 FLOP per MAC) of the factorised inference.
@@ -69,6 +79,10 @@ pub struct BenchReport {
     /// Achieved GFLOP/s of the factorised training step (forward work × 3).
     pub train_gflops: f64,
     pub trainable_params: usize,
+    /// The device that ran it, as it names itself ([`crate::device_name`]: the GPU adapter's
+    /// name on wgpu).
+    #[serde(default)]
+    pub device: String,
 }
 
 /// A random radar-like cloud (`x y z RCS v_r` in VoD-like ranges), the benchmarks' input.
@@ -164,6 +178,72 @@ fn train_loss(out: crate::model::Output) -> Tensor<1> {
     loss
 }
 
+/// The batch every measurement runs on (inference takes its first pair).
+struct BenchClouds<'a> {
+    pc1: Vec<&'a [[f32; 5]]>,
+    pc2: Vec<&'a [[f32; 5]]>,
+    dts: Vec<f32>,
+}
+
+/// Times one formulation on `device`: (training step ms, inference ms, trainable parameters).
+fn time_formulation(
+    cfg: &BenchConfig,
+    mcfg: &ModelConfig,
+    clouds: &BenchClouds,
+    device: &Device,
+    direct: bool,
+    progress: &dyn Fn(&str),
+) -> Result<(f64, f64, usize), NnError> {
+    let name = if direct { "direct" } else { "factorised" };
+    let spec = mcfg.neighbor_spec();
+    let (r1, r2, dts) = (&clouds.pc1, &clouds.pc2, &clouds.dts);
+    let opts = ForwardOptions {
+        direct,
+        ..Default::default()
+    };
+    // Training step: neighbours + forward + backward + Adam.
+    let ad = device.clone().autodiff();
+    let mut net: Network = mcfg.init(1, &ad);
+    let params = crate::model::trainable_params(&net);
+    let mut optim = AdamConfig::new().init();
+    let mut times = Vec::new();
+    for it in 0..cfg.warmup + cfg.iters {
+        let t0 = Instant::now();
+        let x = pair_input(r1, r2, dts, &spec, &ad)?;
+        let loss = train_loss(net.forward(mcfg, &x, &opts));
+        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        net = optim.step(1e-3, net, grads);
+        // Wait for the update (flex is eager; a GPU queues work until a read).
+        let _ = net.flow_head.out.weight.val().into_data();
+        if it >= cfg.warmup {
+            times.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let train = median(times);
+    progress(&format!(
+        "{:?} {name}: train step (B={}, N={}) {train:.1} ms",
+        cfg.size, cfg.batch, cfg.points
+    ));
+    // Inference, batch 1, eval-mode batch norm.
+    let model = net.valid();
+    let mut times = Vec::new();
+    for it in 0..cfg.warmup + 4 * cfg.iters {
+        let t0 = Instant::now();
+        let x = pair_input(&r1[..1], &r2[..1], &dts[..1], &spec, device)?;
+        let out = model.forward(mcfg, &x, &opts);
+        let _ = out.flow.into_data();
+        if it >= cfg.warmup {
+            times.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let infer = median(times);
+    progress(&format!(
+        "{:?} {name}: inference (B=1, N={}) {infer:.1} ms",
+        cfg.size, cfg.points
+    ));
+    Ok((train, infer, params))
+}
+
 /// Times `cfg`; `progress` receives a line per finished measurement.
 pub fn run_bench(cfg: &BenchConfig, progress: &dyn Fn(&str)) -> Result<BenchReport, NnError> {
     if cfg.points == 0 || cfg.batch == 0 || cfg.iters == 0 {
@@ -171,65 +251,25 @@ pub fn run_bench(cfg: &BenchConfig, progress: &dyn Fn(&str)) -> Result<BenchRepo
     }
     crate::tune_allocator();
     let mcfg = ModelConfig::new(cfg.model, cfg.size);
-    let spec = mcfg.neighbor_spec();
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let c1: Vec<Vec<[f32; 5]>> = (0..cfg.batch).map(|_| random_cloud(&mut rng, cfg.points)).collect();
     let c2: Vec<Vec<[f32; 5]>> = (0..cfg.batch).map(|_| random_cloud(&mut rng, cfg.points)).collect();
-    let r1: Vec<&[[f32; 5]]> = c1.iter().map(Vec::as_slice).collect();
-    let r2: Vec<&[[f32; 5]]> = c2.iter().map(Vec::as_slice).collect();
-    let dts = vec![0.1f32; cfg.batch];
 
-    let base = Device::flex();
-    let ad = base.clone().autodiff();
-    let mut train_ms = [0.0f64; 2];
-    let mut infer_ms = [0.0f64; 2];
-    let mut params = 0;
-    for (d, direct) in [false, true].into_iter().enumerate() {
-        let name = if direct { "direct" } else { "factorised" };
-        let opts = ForwardOptions {
-            direct,
-            ..Default::default()
-        };
-        // Training step: neighbours + forward + backward + Adam.
-        let mut net: Network = mcfg.init(1, &ad);
-        params = crate::model::trainable_params(&net);
-        let mut optim = AdamConfig::new().init();
-        let mut times = Vec::new();
-        for it in 0..cfg.warmup + cfg.iters {
-            let t0 = Instant::now();
-            let x = pair_input(&r1, &r2, &dts, &spec, &ad)?;
-            let loss = train_loss(net.forward(&mcfg, &x, &opts));
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
-            net = optim.step(1e-3, net, grads);
-            // Wait for the update (flex is eager, but be explicit).
-            let _ = net.flow_head.out.weight.val().into_data();
-            if it >= cfg.warmup {
-                times.push(t0.elapsed().as_secs_f64() * 1e3);
-            }
-        }
-        train_ms[d] = median(times);
-        progress(&format!(
-            "{:?} {name}: train step (B={}, N={}) {:.1} ms",
-            cfg.size, cfg.batch, cfg.points, train_ms[d]
-        ));
-        // Inference, batch 1, eval-mode batch norm.
-        let model = net.valid();
-        let mut times = Vec::new();
-        for it in 0..cfg.warmup + 4 * cfg.iters {
-            let t0 = Instant::now();
-            let x = pair_input(&r1[..1], &r2[..1], &dts[..1], &spec, &base)?;
-            let out = model.forward(&mcfg, &x, &opts);
-            let _ = out.flow.into_data();
-            if it >= cfg.warmup {
-                times.push(t0.elapsed().as_secs_f64() * 1e3);
-            }
-        }
-        infer_ms[d] = median(times);
-        progress(&format!(
-            "{:?} {name}: inference (B=1, N={}) {:.1} ms",
-            cfg.size, cfg.points, infer_ms[d]
-        ));
-    }
+    let base = cfg.device.device()?;
+    let device_name = crate::device_name(&base);
+    progress(&format!("device: {device_name}"));
+    let clouds = BenchClouds {
+        pc1: c1.iter().map(Vec::as_slice).collect(),
+        pc2: c2.iter().map(Vec::as_slice).collect(),
+        dts: vec![0.1f32; cfg.batch],
+    };
+    let factorised = time_formulation(cfg, &mcfg, &clouds, &base, false, progress)?;
+    let direct = if cfg.factorised_only {
+        None
+    } else {
+        Some(time_formulation(cfg, &mcfg, &clouds, &base, true, progress)?)
+    };
+    let (train_factorised, infer_factorised, params) = factorised;
     let macs = macs_per_pair(&mcfg, cfg.points);
     let gflop = 2.0 * macs as f64 * 1e-9;
     Ok(BenchReport {
@@ -239,14 +279,15 @@ pub fn run_bench(cfg: &BenchConfig, progress: &dyn Fn(&str)) -> Result<BenchRepo
         batch: cfg.batch,
         iters: cfg.iters,
         threads: rayon::current_num_threads(),
-        infer_ms: infer_ms[0],
-        train_step_ms: train_ms[0],
-        infer_direct_ms: infer_ms[1],
-        train_step_direct_ms: train_ms[1],
+        infer_ms: infer_factorised,
+        train_step_ms: train_factorised,
+        infer_direct_ms: direct.map(|(_, infer, _)| infer),
+        train_step_direct_ms: direct.map(|(train, _, _)| train),
         macs_per_pair: macs,
-        infer_gflops: gflop / (infer_ms[0] * 1e-3),
-        train_gflops: 3.0 * gflop * cfg.batch as f64 / (train_ms[0] * 1e-3),
+        infer_gflops: gflop / (infer_factorised * 1e-3),
+        train_gflops: 3.0 * gflop * cfg.batch as f64 / (train_factorised * 1e-3),
         trainable_params: params,
+        device: device_name,
     })
 }
 
@@ -279,10 +320,22 @@ mod tests {
             iters: 1,
             warmup: 0,
             model: ModelKind::Cmflow,
+            device: DeviceChoice::Cpu,
+            factorised_only: false,
         };
         let r = run_bench(&cfg, &|_| {}).unwrap();
-        assert!(r.infer_ms > 0.0 && r.train_step_ms > 0.0 && r.infer_direct_ms > 0.0);
+        assert!(r.infer_ms > 0.0 && r.train_step_ms > 0.0 && r.infer_direct_ms.is_some_and(|t| t > 0.0));
         assert!(r.infer_gflops.is_finite() && r.train_gflops > 0.0);
         assert!(serde_json::to_string(&r).unwrap().contains("\"infer_ms\""));
+        assert_eq!(r.device, "cpu (flex)");
+        let only = run_bench(
+            &BenchConfig {
+                factorised_only: true,
+                ..cfg
+            },
+            &|_| {},
+        )
+        .unwrap();
+        assert!(only.infer_direct_ms.is_none() && only.train_step_direct_ms.is_none() && only.train_step_ms > 0.0);
     }
 }

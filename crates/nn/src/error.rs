@@ -28,4 +28,6 @@ pub enum NnError {
     Resume(String),
     #[error("split {0} has no samples")]
     EmptySplit(String),
+    #[error("no GPU device: {0}")]
+    Device(String),
 }

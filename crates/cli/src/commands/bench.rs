@@ -2,6 +2,7 @@
 //! factorised and the direct (unfactorised) formulation in the same run (medians).
 
 use cmflow_nn::bench::{BenchConfig, run_bench};
+use cmflow_nn::train::DeviceChoice;
 use cmflow_nn::{ModelKind, SizePreset};
 
 #[derive(clap::Args)]
@@ -24,6 +25,13 @@ pub struct Args {
     /// Untimed iterations first.
     #[arg(long, default_value_t = 1)]
     warmup: usize,
+    /// cpu, or gpu (burn's wgpu backend: needs a build with `--features gpu`). The report names
+    /// the device (the GPU adapter's name).
+    #[arg(long, default_value = "cpu", value_parser = ["cpu", "gpu"])]
+    device: String,
+    /// Time the factorised formulation only (the direct one's fields are null in --json).
+    #[arg(long)]
+    factorised_only: bool,
     /// Print one JSON object instead of the table.
     #[arg(long)]
     json: bool,
@@ -37,6 +45,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         iters: args.iters.max(1),
         warmup: args.warmup,
         model: args.model,
+        device: if args.device == "gpu" {
+            DeviceChoice::Gpu
+        } else {
+            DeviceChoice::Cpu
+        },
+        factorised_only: args.factorised_only,
     };
     let quiet = args.json;
     let report = run_bench(&cfg, &|msg: &str| {
@@ -49,17 +63,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     println!(
-        "{:?} {:?}, N = {}, {} threads, median of {} iterations",
-        report.model, report.size, report.points, report.threads, report.iters
+        "{:?} {:?} on {}, N = {}, {} threads, median of {} iterations",
+        report.model, report.size, report.device, report.points, report.threads, report.iters
     );
+    let or_dash = |v: Option<f64>, digits: usize| v.map_or("–".to_owned(), |v| format!("{v:.digits$}"));
     println!("| | factorised | direct |\n| --- | ---: | ---: |");
     println!(
-        "| inference, batch 1 [ms] | {:.1} | {:.1} |",
-        report.infer_ms, report.infer_direct_ms
+        "| inference, batch 1 [ms] | {:.1} | {} |",
+        report.infer_ms,
+        or_dash(report.infer_direct_ms, 1)
     );
     println!(
-        "| training step, batch {} [ms] | {:.0} | {:.0} |",
-        report.batch, report.train_step_ms, report.train_step_direct_ms
+        "| training step, batch {} [ms] | {:.0} | {} |",
+        report.batch,
+        report.train_step_ms,
+        or_dash(report.train_step_direct_ms, 0)
     );
     println!(
         "\n{:.2} GMAC per pair; achieved {:.1} GFLOP/s in inference, {:.1} GFLOP/s in training",

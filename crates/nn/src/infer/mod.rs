@@ -55,11 +55,8 @@ pub fn infer(
         },
     );
     let flow = to_vec(out.flow)?;
-    let mask = out
-        .static_mask
-        .into_data()
-        .try_to_vec::<bool>()
-        .map_err(|e| NnError::Batch(format!("{e:?}")))?;
+    // Read as floats: backends store booleans differently (flex natively, wgpu as u32).
+    let mask: Vec<bool> = to_vec(out.static_mask.float())?.into_iter().map(|v| v > 0.5).collect();
     let r = to_vec(out.rotation)?;
     let t = to_vec(out.translation)?;
     let mut m = [0.0f32; 16];

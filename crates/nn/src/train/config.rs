@@ -23,13 +23,7 @@ impl DeviceChoice {
     pub fn device(self) -> Result<Device, NnError> {
         match self {
             DeviceChoice::Cpu => Ok(Device::flex()),
-            #[cfg(feature = "gpu")]
-            DeviceChoice::Gpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
-            #[cfg(not(feature = "gpu"))]
-            DeviceChoice::Gpu => Err(NnError::Config(
-                "this binary was built without the `gpu` feature (rebuild with `cargo build --release --features gpu`)"
-                    .into(),
-            )),
+            DeviceChoice::Gpu => crate::gpu_device(),
         }
     }
 }
