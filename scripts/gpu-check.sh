@@ -4,7 +4,7 @@
 # times the networks on the card. Prints everything; with $OUT set (the device runner's output
 # folder) it also leaves the figures there as JSON.
 #
-#   scripts/gpu-check.sh               # about 30 min from clean on 16 cores, most of it the build
+#   scripts/gpu-check.sh               # not yet run on a real card: its time is unmeasured
 #
 # Needs the Rust toolchain and a Vulkan driver (NVIDIA's ships one; `vulkaninfo --summary`
 # lists the adapters when vulkan-tools is installed).
