@@ -175,6 +175,7 @@ mod tests {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
         for (plan, findings, count) in [
             ("paper.toml", "paper-findings.toml", 18),
+            ("paper-fig6.toml", "paper-fig6-findings.toml", 4),
             ("baselines.toml", "baselines-findings.toml", 4),
         ] {
             let plan = Plan::read(&dir.join(plan)).unwrap();
@@ -185,6 +186,22 @@ mod tests {
                 "{findings}: every finding is judged on test"
             );
         }
+    }
+
+    #[test]
+    fn the_fig6_findings_are_the_paper_findings_fig6_part() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
+        let specs = |name: &str| {
+            let plan = Plan::read(&dir.join(name.replace("-findings", ""))).unwrap();
+            read_findings(&dir.join(name), &plan)
+                .unwrap()
+                .into_iter()
+                .map(|f| f.spec)
+                .collect::<Vec<_>>()
+        };
+        let paper = specs("paper-findings.toml");
+        let fig6 = specs("paper-fig6-findings.toml");
+        assert_eq!(fig6[..], paper[paper.len() - fig6.len()..]);
     }
 
     #[test]

@@ -208,7 +208,7 @@ mod tests {
     #[test]
     fn the_shipped_plans_parse() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
-        for name in ["smoke.toml", "paper.toml", "baselines.toml"] {
+        for name in ["smoke.toml", "paper.toml", "paper-fig6.toml", "baselines.toml"] {
             let plan = Plan::read(&dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert!(!plan.runs().is_empty(), "{name}");
         }
@@ -216,6 +216,27 @@ mod tests {
         // Table 2's rows have five seeds, baselines one run.
         let seeds = |n: &str| paper.configs.iter().find(|c| c.name == n).unwrap().seeds.len();
         assert_eq!((seeds("cmflow-o"), seeds("raflow"), seeds("icp")), (5, 3, 1));
+    }
+
+    /// `paper-fig6.toml` re-runs part of `paper.toml`: its results only stand for the paper
+    /// plan's if every config is written the same (seeds aside) and the data is the same.
+    #[test]
+    fn the_fig6_plan_repeats_the_paper_plans_configs() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
+        let paper = Plan::read(&dir.join("paper.toml")).unwrap().file;
+        let fig6 = Plan::read(&dir.join("paper-fig6.toml")).unwrap().file;
+        assert_eq!(
+            (&fig6.store, &fig6.splits, &fig6.seeds),
+            (&paper.store, &paper.splits, &paper.seeds)
+        );
+        let without_seeds = |c: &ConfigSpec| ConfigSpec {
+            seeds: None,
+            ..c.clone()
+        };
+        for config in &fig6.configs {
+            let same = paper.configs.iter().find(|c| c.name == config.name);
+            assert_eq!(same.map(without_seeds), Some(without_seeds(config)), "{}", config.name);
+        }
     }
 
     #[test]

@@ -281,7 +281,12 @@ pub fn write_study_report(
             })
             .collect();
         let png = out.join(format!("epe_{split}.png"));
-        let spec = PlotSpec::new(format!("{split} EPE: mean and 95 % interval over seeds"), "", "EPE [m]");
+        // About 90 px per bar keeps config names such as `cmflow-olc-25` from running into
+        // their neighbours' once a plan has more than ten configs.
+        let spec = PlotSpec {
+            width: (100 + 90 * bars.len() as u32).max(900),
+            ..PlotSpec::new(format!("{split} EPE: mean and 95 % interval over seeds"), "", "EPE [m]")
+        };
         bar_chart(&png, &spec, &bars).map_err(|e| StudyError::Picture {
             path: png.clone(),
             message: e.to_string(),

@@ -32,8 +32,9 @@ pub struct ResultRow {
     /// Epoch with the best validation RNE and the number trained (learned methods).
     pub best_epoch: Option<usize>,
     pub epochs: Option<usize>,
-    /// Wall seconds of training (0 for a baseline, or when the training was found finished)
-    /// and of scoring this split.
+    /// Seconds of training, summed over the run's epochs from its log, so a run resumed over
+    /// several sittings counts them all (0 for a baseline), and wall seconds of scoring this
+    /// split.
     pub train_seconds: f64,
     pub score_seconds: f64,
 }
@@ -235,9 +236,8 @@ fn run_one(
     out: &Path,
     progress: &(dyn Fn(StudyProgress) + Sync),
 ) -> Result<Vec<ResultRow>, StudyError> {
-    let t0 = Instant::now();
-    let (method, best_epoch, epochs) = match &config.recipe {
-        Recipe::Baseline(method) => (method.clone(), None, None),
+    let (method, best_epoch, epochs, train_seconds) = match &config.recipe {
+        Recipe::Baseline(method) => (method.clone(), None, None, 0.0),
         Recipe::Train(base) => {
             let cfg = cmflow_nn::train::TrainConfig {
                 seed,
@@ -259,10 +259,10 @@ fn run_one(
                 Method::Model { run, checkpoint: None },
                 report.best_epoch,
                 Some(report.epochs.len()),
+                report.epochs.iter().map(|e| e.seconds).sum(),
             )
         }
     };
-    let train_seconds = t0.elapsed().as_secs_f64();
     let mut rows = Vec::new();
     for (split, samples) in splits {
         let t1 = Instant::now();

@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use cmflow_nn::train::{TrainConfig, train};
+use cmflow_nn::train::{TrainConfig, read_metrics_log, train};
 use cmflow_samples::{PrepareConfig, PrepareOptions, prepare};
 use cmflow_sim::{Preset, SimConfig, simulate};
 use cmflow_study::{Plan, PlanFile, Recipe, ResultRow, StudyOptions, render_study_report, run_dir, run_study};
@@ -100,7 +100,8 @@ fn an_interrupted_study_ends_with_the_numbers_of_an_uninterrupted_one() {
         epochs: 1,
         ..(**cfg).clone()
     };
-    train(&half, &store, &run_dir(&out, "cmflow", 2), &|_| {}).unwrap();
+    let first_sitting = train(&half, &store, &run_dir(&out, "cmflow", 2), &|_| {}).unwrap();
+    let first_sitting_seconds = first_sitting.epochs[0].seconds;
     let skipped = std::sync::atomic::AtomicUsize::new(0);
     let rest = run_study(&plan, &out, &StudyOptions::default(), &|p| {
         if matches!(p, cmflow_study::StudyProgress::Skipped { .. }) {
@@ -110,6 +111,16 @@ fn an_interrupted_study_ends_with_the_numbers_of_an_uninterrupted_one() {
     .unwrap();
     assert_eq!(skipped.into_inner(), 1, "the finished run is not run again");
     assert_eq!(numbers(&rest), numbers(&whole));
+    // The resumed run's training time counts both sittings; a baseline trains nothing.
+    let resumed = rest.iter().find(|r| r.config == "cmflow" && r.seed == 2).unwrap();
+    let logged = read_metrics_log(&run_dir(&out, "cmflow", 2)).unwrap();
+    assert_eq!((logged.len(), logged[0].seconds), (2, first_sitting_seconds));
+    assert_eq!(resumed.train_seconds, logged.iter().map(|e| e.seconds).sum::<f64>());
+    assert!(
+        rest.iter()
+            .filter(|r| r.config == "icp")
+            .all(|r| r.train_seconds == 0.0)
+    );
 
     // Two runs at a time: the same rows, in the same order.
     let parallel = StudyOptions {
