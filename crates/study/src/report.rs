@@ -281,15 +281,7 @@ pub fn write_study_report(
             })
             .collect();
         let png = out.join(format!("epe_{split}.png"));
-        // Each bar as wide as its longest config name (about 7 px a character at this font),
-        // so names such as `cmflow-olc-25` do not run into their neighbours' once a plan has
-        // more than ten configs.
-        let longest = bars.iter().map(|b| b.label.chars().count()).max().unwrap_or(0);
-        let per_bar = 20 + 7 * longest as u32;
-        let spec = PlotSpec {
-            width: (100 + per_bar * bars.len() as u32).max(900),
-            ..PlotSpec::new(format!("{split} EPE: mean and 95 % interval over seeds"), "", "EPE [m]")
-        };
+        let spec = PlotSpec::new(format!("{split} EPE: mean and 95 % interval over seeds"), "", "EPE [m]");
         bar_chart(&png, &spec, &bars).map_err(|e| StudyError::Picture {
             path: png.clone(),
             message: e.to_string(),

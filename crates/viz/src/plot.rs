@@ -203,11 +203,20 @@ pub struct Bar {
     pub interval: Option<(f64, f64)>,
 }
 
+/// The width at which every bar is as wide as the longest label (about 7 px a character at the
+/// axis font), plus the y axis.
+fn width_for_labels(bars: &[Bar]) -> u32 {
+    let longest = bars.iter().map(|b| b.label.chars().count()).max().unwrap_or(0);
+    let per_bar = 20 + 7 * longest as u32;
+    100 + per_bar * bars.len() as u32
+}
+
 /// Vertical bars from zero with whiskers, one per label (in order), written as a PNG
-/// (atomically). Non-finite values draw no bar.
+/// (atomically). Non-finite values draw no bar. The image widens past `spec.width` where the
+/// labels need it, so they never run into one another.
 pub fn bar_chart(path: &Path, spec: &PlotSpec, bars: &[Bar]) -> Result<(), VizError> {
     register_embedded_font();
-    let (w, h) = (spec.width.max(200), spec.height.max(150));
+    let (w, h) = (spec.width.max(200).max(width_for_labels(bars)), spec.height.max(150));
     let mut buffer = vec![255u8; w as usize * h as usize * 3];
     let top = bars
         .iter()
@@ -314,6 +323,17 @@ mod tests {
         let img = image::open(&path).unwrap().to_rgb8();
         let blueish = img.pixels().filter(|p| p.0[2] > 150 && p.0[0] < 120).count();
         assert!(blueish > 1000, "{blueish} pixels of the first bar");
+        assert_eq!(img.width(), 900, "three short labels keep the asked width");
+
+        let many: Vec<Bar> = (0..14)
+            .map(|i| Bar {
+                label: format!("cmflow-olc-{i:02}"),
+                ..bars[0].clone()
+            })
+            .collect();
+        bar_chart(&path, &PlotSpec::new("EPE", "config", "EPE [m]"), &many).unwrap();
+        let wide = image::open(&path).unwrap().to_rgb8();
+        assert_eq!(wide.width(), 100 + 14 * (20 + 7 * 13), "14 labels of 13 characters");
     }
 
     #[test]
