@@ -2,7 +2,7 @@
 
 use cmflow_eval::resolution_ratio;
 use cmflow_samples::filter_radar_points;
-use cmflow_vod::{VodLayout, image_size, read_calib, read_radar_bin, testing::shared_dir};
+use cmflow_vod::{VodLayout, image_size, read_calib, read_radar_bin};
 
 /// The example frames shipped in `data/vod-example`.
 const FRAMES: [u32; 3] = [549, 1047, 1201];
@@ -12,7 +12,7 @@ const FRAMES: [u32; 3] = [549, 1047, 1201];
 /// into the camera image (rounded pixel) with −3 ≤ z ≤ 3 m, pooled over the frames.
 #[test]
 fn mean_rho_on_real_radar_points_is_about_2_48() {
-    let layout = VodLayout::new(shared_dir().join("data/vod-example"));
+    let layout = VodLayout::new(cmflow_vod::shared_or_skip!().join("data/vod-example"));
     let mut rho = Vec::new();
     let mut raw = 0;
     for frame in FRAMES {

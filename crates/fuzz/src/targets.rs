@@ -92,14 +92,10 @@ pub const NAMES: &[&str] = &[
     "findings_toml",
 ];
 
-/// The shared data folder: `$CMFLOW_SHARED`, else `../shared` beside the workspace root;
+/// The shared data folder (`$CMFLOW_SHARED`, else `shared` beside the workspace root);
 /// `None` when absent (the simulated seeds are used alone).
 pub fn shared_dir() -> Option<PathBuf> {
-    let dir = match std::env::var_os("CMFLOW_SHARED") {
-        Some(dir) => PathBuf::from(dir),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared"),
-    };
-    dir.join("data").is_dir().then_some(dir)
+    cmflow_vod::testing::find_shared_dir()
 }
 
 /// A scratch folder for the inputs: in `/dev/shm` where there is one (the harness rewrites one

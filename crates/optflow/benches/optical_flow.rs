@@ -23,11 +23,14 @@ fn known_flow(x: f64, y: f64) -> (f64, f64) {
     )
 }
 
-fn load_pair() -> (GrayF32, GrayF32, FlowField) {
-    let path = cmflow_vod::testing::shared_dir().join("data/vod-example/lidar/training/image_2/00549.jpg");
+/// The warped pair, or `None` without the shared data folder (the bench then says so and
+/// measures nothing: its image is a real VoD frame).
+fn load_pair() -> Option<(GrayF32, GrayF32, FlowField)> {
+    let shared = cmflow_vod::testing::shared_dir()?;
+    let path = shared.join("data/vod-example/lidar/training/image_2/00549.jpg");
     let to = load_gray(&path).expect("example camera image");
     let (from, truth) = warp_to_known_flow(&to, known_flow).expect("warped pair");
-    (from, to, truth)
+    Some((from, to, truth))
 }
 
 fn presets() -> [(&'static str, FlowParams); 3] {
@@ -58,7 +61,7 @@ fn report_accuracy(from: &GrayF32, to: &GrayF32, truth: &FlowField) {
 }
 
 fn bench_full_resolution(c: &mut Criterion) {
-    let (from, to, truth) = load_pair();
+    let Some((from, to, truth)) = load_pair() else { return };
     eprintln!(
         "pair {}×{}, {} rayon threads",
         from.width(),

@@ -5,13 +5,13 @@ use cmflow_samples::frame::{AnnotationFile, FrameRequest};
 use cmflow_samples::{PrepareConfig, build_sample, load_frame};
 use cmflow_vod::{VodLayout, read_calib, read_pose, read_radar_bin, testing};
 
-fn layout() -> VodLayout {
-    VodLayout::new(testing::shared_dir().join("data/vod-example"))
+fn layout() -> Option<VodLayout> {
+    testing::shared_dir().map(|shared| VodLayout::new(shared.join("data/vod-example")))
 }
 
 #[test]
 fn real_frame_filters_and_pairs_with_itself() {
-    let layout = layout();
+    let Some(layout) = layout() else { return };
     let config = PrepareConfig::default();
     let req = FrameRequest {
         frame: 549,

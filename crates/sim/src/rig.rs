@@ -121,7 +121,7 @@ mod tests {
 
     #[test]
     fn constants_match_the_shared_vod_calibration_files() {
-        let dir = cmflow_vod::testing::shared_dir().join("data/vod-cmflow");
+        let dir = cmflow_vod::shared_or_skip!().join("data/vod-cmflow");
         let rig = Rig::vod(1.0).unwrap();
         for (file, calib) in [
             ("vod_radar_calib.txt", &rig.radar_calib),

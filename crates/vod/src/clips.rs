@@ -304,7 +304,7 @@ mod tests {
 
     #[test]
     fn builtin_table_matches_the_shipped_clip_lists() {
-        let shared = crate::testing::shared_dir();
+        let shared = crate::shared_or_skip!();
         let dir = shared.join("data/vod-cmflow/clips");
         let set = builtin_cmflow_clips();
         let mut files = 0;

@@ -37,20 +37,67 @@ pub type Result<T> = std::result::Result<T, VodError>;
 /// Helpers for tests across the workspace.
 #[doc(hidden)]
 pub mod testing {
-    use std::path::PathBuf;
+    use std::io::Write;
+    use std::path::{Path, PathBuf};
 
-    /// The shared data folder: `$CMFLOW_SHARED`, else `../shared` beside the workspace root.
-    /// Tests on real data need it (CI has it), so its absence is a test failure, not a skip.
-    pub fn shared_dir() -> PathBuf {
-        let dir = match std::env::var_os("CMFLOW_SHARED") {
+    /// Set (to anything but `0` or empty) to make a missing shared data folder fail the
+    /// real-data tests instead of skipping them; `.ci/run` sets it, since CI has the folder.
+    pub const REQUIRE_SHARED_VAR: &str = "CMFLOW_REQUIRE_SHARED";
+
+    /// Where the shared data folder should be: `$CMFLOW_SHARED`, else `shared` beside the
+    /// workspace root.
+    pub fn shared_location() -> PathBuf {
+        match std::env::var_os("CMFLOW_SHARED") {
             Some(dir) => PathBuf::from(dir),
-            None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared"),
-        };
+            None => {
+                let manifest = Path::new(env!("CARGO_MANIFEST_DIR"));
+                // crates/vod → the workspace root → the folder that holds it.
+                let beside_root = manifest.ancestors().nth(3).unwrap_or(manifest);
+                beside_root.join("shared")
+            }
+        }
+    }
+
+    /// The shared data folder when it exists (it holds `data/`), with no side effects.
+    pub fn find_shared_dir() -> Option<PathBuf> {
+        let dir = shared_location();
+        dir.join("data").is_dir().then_some(dir)
+    }
+
+    /// The shared data folder for a test on real data. A user's clone has none beside it: then
+    /// the test is skipped with one line on the terminal (written past the test harness's
+    /// output capture) saying how to run it. Under `CMFLOW_REQUIRE_SHARED=1` a missing folder
+    /// fails the test instead.
+    pub fn shared_dir() -> Option<PathBuf> {
+        if let Some(dir) = find_shared_dir() {
+            return Some(dir);
+        }
+        let expected = shared_location();
+        let required = std::env::var(REQUIRE_SHARED_VAR).is_ok_and(|v| !v.is_empty() && v != "0");
         assert!(
-            dir.join("data").is_dir(),
-            "shared data not found at {} (set CMFLOW_SHARED)",
-            dir.display()
+            !required,
+            "shared data not found at {} and {REQUIRE_SHARED_VAR} is set (set CMFLOW_SHARED to the folder holding data/)",
+            expected.display()
         );
-        dir
+        let test = std::thread::current().name().unwrap_or("a real-data test").to_owned();
+        // Straight to the stream: the harness captures `eprintln!`, and a skip must be seen.
+        let _ = writeln!(
+            std::io::stderr(),
+            "skipped {test}: real VoD data not found at {} (set CMFLOW_SHARED=/path/to/shared to run it)",
+            expected.display()
+        );
+        None
+    }
+
+    /// The shared data folder, or return from the calling test after the skip line of
+    /// [`shared_dir`].
+    #[macro_export]
+    macro_rules! shared_or_skip {
+        () => {
+            match $crate::testing::shared_dir() {
+                Some(dir) => dir,
+                None => return,
+            }
+        };
     }
 }

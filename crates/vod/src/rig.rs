@@ -67,7 +67,7 @@ mod tests {
 
     #[test]
     fn constants_match_the_shipped_calibration_files() {
-        let dir = crate::testing::shared_dir().join("data/vod-cmflow");
+        let dir = crate::shared_or_skip!().join("data/vod-cmflow");
         assert_eq!(
             crate::read_calib(&dir.join("vod_radar_calib.txt")).unwrap(),
             radar_calibration()

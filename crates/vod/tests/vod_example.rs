@@ -8,13 +8,16 @@ use cmflow_vod::*;
 
 const FRAMES: [FrameId; 3] = [549, 1047, 1201];
 
-fn example() -> VodLayout {
-    VodLayout::new(testing::shared_dir().join("data/vod-example"))
+/// The example frames, or `None` (the test is skipped, with a line saying so) on a clone
+/// without the shared data folder.
+fn example_layout() -> Option<VodLayout> {
+    testing::shared_dir().map(|shared| VodLayout::new(shared.join("data/vod-example")))
 }
 
 #[test]
 fn radar_frame_00549_has_322_points() {
-    let scan = read_radar_bin(&example().radar_scan(549)).unwrap();
+    let Some(example) = example_layout() else { return };
+    let scan = read_radar_bin(&example.radar_scan(549)).unwrap();
     assert_eq!(scan.points.len(), 322);
     assert_eq!(scan.dropped_non_finite, 0);
     let (lo, hi) = scan
@@ -26,19 +29,21 @@ fn radar_frame_00549_has_322_points() {
 
 #[test]
 fn lidar_and_image_of_00549() {
-    let scan = read_lidar_bin(&example().lidar_scan(549)).unwrap();
+    let Some(example) = example_layout() else { return };
+    let scan = read_lidar_bin(&example.lidar_scan(549)).unwrap();
     assert_eq!(scan.points.len(), 167_772);
-    assert_eq!(image_size(&example().image(549)).unwrap(), (1936, 1216));
+    assert_eq!(image_size(&example.image(549)).unwrap(), (1936, 1216));
 }
 
 #[test]
 fn radar_calibration_projects_as_spec_says() {
+    let Some(example) = example_layout() else { return };
     for frame in FRAMES {
-        let calib = read_calib(&example().radar_calib(frame)).unwrap();
+        let calib = read_calib(&example.radar_calib(frame)).unwrap();
         let px = calib.project(&Vec3::new(10.0, 0.0, 0.0)).unwrap();
         assert!((px.u - 950.0).abs() < 0.05 && (px.v - 897.4).abs() < 0.05, "{px:?}");
     }
-    let shared = testing::shared_dir().join("data/vod-cmflow");
+    let shared = shared_or_skip!().join("data/vod-cmflow");
     let radar = read_calib(&shared.join("vod_radar_calib.txt")).unwrap();
     let lidar = read_calib(&shared.join("vod_lidar_calib.txt")).unwrap();
     let radar_from_lidar = radar.camera_from_sensor.inverse() * lidar.camera_from_sensor;
@@ -48,8 +53,9 @@ fn radar_calibration_projects_as_spec_says() {
 
 #[test]
 fn every_pose_rotation_is_orthonormal() {
+    let Some(example) = example_layout() else { return };
     for frame in FRAMES {
-        let poses = read_pose(&example().pose(frame)).unwrap().unwrap();
+        let poses = read_pose(&example.pose(frame)).unwrap().unwrap();
         for t in [
             Some(poses.odom_from_camera),
             poses.map_from_camera,
@@ -64,8 +70,9 @@ fn every_pose_rotation_is_orthonormal() {
 
 #[test]
 fn every_label_parses_with_its_track_id() {
+    let Some(example) = example_layout() else { return };
     for frame in FRAMES {
-        let path = example().label(frame);
+        let path = example.label(frame);
         let text = std::fs::read_to_string(&path).unwrap();
         let labels = read_labels(&path).unwrap();
         assert_eq!(labels.len(), text.lines().filter(|l| !l.trim().is_empty()).count());
@@ -80,7 +87,7 @@ fn every_label_parses_with_its_track_id() {
 
 #[test]
 fn shipped_ab3dmot_tracks_parse() {
-    let dir = testing::shared_dir().join("data/vod-cmflow/label_track_pre");
+    let dir = shared_or_skip!().join("data/vod-cmflow/label_track_pre");
     let mut boxes = 0;
     for clip in ["delft_1", "delft_2"] {
         for entry in std::fs::read_dir(dir.join(clip)).unwrap() {
@@ -96,7 +103,7 @@ fn shipped_ab3dmot_tracks_parse() {
 
 #[test]
 fn write_then_read_is_lossless() {
-    let src = example();
+    let Some(src) = example_layout() else { return };
     let dir = tempfile::tempdir().unwrap();
     let dst = VodLayout::new(dir.path());
     for frame in FRAMES {
