@@ -23,6 +23,17 @@ fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
 
 /// `cmflow train` of the `small` CMFlow with every cue.
 fn train_small(store: &std::path::Path, run: &std::path::Path, epochs: &str, extra: &[&str]) -> std::process::Output {
+    train_small_with(store, run, epochs, "o,l,c", extra)
+}
+
+/// `cmflow train` of the `small` CMFlow with the cues `supervision`.
+fn train_small_with(
+    store: &std::path::Path,
+    run: &std::path::Path,
+    epochs: &str,
+    supervision: &str,
+    extra: &[&str],
+) -> std::process::Output {
     let mut args = vec![
         "train",
         "--store",
@@ -34,7 +45,7 @@ fn train_small(store: &std::path::Path, run: &std::path::Path, epochs: &str, ext
         "--epochs",
         epochs,
         "--supervision",
-        "o,l,c",
+        supervision,
     ];
     args.extend_from_slice(extra);
     cmflow(&args)
@@ -179,7 +190,15 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     let methods: Vec<&str> = table[1..].iter().map(|row| row[0].as_str()).collect();
     assert_eq!(
         methods,
-        ["CMFlow (o,l,c)", "RaFlow", "ICP", "Graph Prior", "ego-motion oracle"],
+        [
+            "CMFlow (o,l,c)",
+            "CMFlow (o,l,c) + Doppler ego",
+            "RaFlow",
+            "ICP",
+            "Graph Prior",
+            "Doppler",
+            "ego-motion oracle"
+        ],
         "{report}"
     );
     assert!(table[0][1].starts_with("EPE"), "{:?}", table[0]);
@@ -252,6 +271,44 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     let table = cmflow_eval::parse_markdown_table(&gp_out);
     assert_eq!(table[1][0], "Graph Prior", "{gp_out}");
     assert!(table[1][1].parse::<f64>().is_ok_and(f64::is_finite), "{gp_out}");
+    // The Doppler baseline (its mounting calibrated on the train split, said on the terminal)
+    // and the model with the Doppler ego motion score like the others.
+    let doppler = cmflow(&["baseline", "doppler", "--store", store.to_str().unwrap()]);
+    let doppler_out = String::from_utf8_lossy(&doppler.stdout);
+    let doppler_err = String::from_utf8_lossy(&doppler.stderr);
+    assert!(doppler.status.success(), "{doppler_err}");
+    assert!(doppler_err.contains("Doppler yaw-rate model from"), "{doppler_err}");
+    let table = cmflow_eval::parse_markdown_table(&doppler_out);
+    assert_eq!(table[1][0], "Doppler", "{doppler_out}");
+    assert!(table[1][1].parse::<f64>().is_ok_and(f64::is_finite), "{doppler_out}");
+    let translation_only = cmflow(&[
+        "baseline",
+        "doppler",
+        "--rotation",
+        "none",
+        "--store",
+        store.to_str().unwrap(),
+    ]);
+    let stderr = String::from_utf8_lossy(&translation_only.stderr);
+    assert!(translation_only.status.success(), "{stderr}");
+    assert!(
+        !stderr.contains("yaw-rate model"),
+        "no calibration without a rotation: {stderr}"
+    );
+    let with_doppler_ego = cmflow(&[
+        "eval",
+        "--run",
+        model.to_str().unwrap(),
+        "--store",
+        store.to_str().unwrap(),
+        "--ego",
+        "doppler",
+    ]);
+    assert!(
+        with_doppler_ego.status.success(),
+        "{}",
+        String::from_utf8_lossy(&with_doppler_ego.stderr)
+    );
     let pictures = dir.path().join("viz");
     let drawn = cmflow(&[
         "viz",
@@ -330,6 +387,23 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
         serde_json::from_str(&std::fs::read_to_string(run_dir.join("config.json")).unwrap()).unwrap();
     let fx = config["camera"]["fx"].as_f64().unwrap();
     assert!((fx - 1495.468642 / 8.0).abs() < 1.0, "fx = {fx}");
+
+    // Cue d: the radar's Doppler in the odometer's place. The mounting it calibrated on the
+    // train split is written into config.json.
+    let doppler_run = dir.path().join("run-d");
+    let trained = train_small_with(&store, &doppler_run, "1", "d,l,c", &[]);
+    let stdout = String::from_utf8_lossy(&trained.stdout);
+    assert!(
+        trained.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&trained.stderr)
+    );
+    assert!(stdout.contains("val RNE"), "{stdout}");
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(doppler_run.join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["supervision"]["doppler"], true, "{config}");
+    let offset = config["doppler"]["yaw"]["forward_offset_m"].as_f64().unwrap();
+    assert!(offset.is_finite() && offset.abs() > 0.1, "{config}");
 
     // A store left by another cmflow version (its prepare.toml differs) is rebuilt, and the
     // runs trained on it are trained again.

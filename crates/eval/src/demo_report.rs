@@ -17,24 +17,37 @@ pub struct MethodResult<'a> {
     pub ms_per_pair: f64,
 }
 
-/// The demo's five methods, by role.
+/// The demo's seven methods, by role.
 #[derive(Clone, Copy, Debug)]
 pub struct DemoResults<'a> {
     /// CMFlow trained with the cross-modal losses.
     pub cross_modal: MethodResult<'a>,
+    /// The same model with the radar's Doppler ego motion in place of its own (test-time
+    /// Doppler ego, [`crate::with_doppler_ego`]).
+    pub cross_modal_doppler: MethodResult<'a>,
     /// RaFlow (self-supervised losses only).
     pub raflow: MethodResult<'a>,
     pub icp: MethodResult<'a>,
     /// Graph Prior (per-pair optimisation, [`mod@crate::graph_prior`]).
     pub graph_prior: MethodResult<'a>,
+    /// The Doppler baseline (learning-free, radar only, [`mod@crate::doppler`]).
+    pub doppler: MethodResult<'a>,
     /// The recorded ego motion as every point's flow.
     pub oracle: MethodResult<'a>,
 }
 
 impl<'a> DemoResults<'a> {
     /// In table order.
-    pub fn all(&self) -> [MethodResult<'a>; 5] {
-        [self.cross_modal, self.raflow, self.icp, self.graph_prior, self.oracle]
+    pub fn all(&self) -> [MethodResult<'a>; 7] {
+        [
+            self.cross_modal,
+            self.cross_modal_doppler,
+            self.raflow,
+            self.icp,
+            self.graph_prior,
+            self.doppler,
+            self.oracle,
+        ]
     }
 }
 
@@ -94,8 +107,8 @@ fn write_report(md: &mut String, p: &DemoReport) -> std::fmt::Result {
         md,
         "Simulated `{}` drive (seed {}) → samples with cross-modal pseudo labels → CMFlow (small, \
          losses o,l,c) and RaFlow (small, self-supervised losses) trained {} epochs each → scored on \
-         the test split against ICP and Graph Prior. This invocation took {:.0} s (stages finished by an earlier run \
-         are reused).\n",
+         the test split against ICP, Graph Prior and the radar's own Doppler ego motion (alone, and in \
+         place of CMFlow's). This invocation took {:.0} s (stages finished by an earlier run are reused).\n",
         p.preset, p.seed, p.epochs, p.seconds
     )?;
     writeln!(md, "## Test split results\n\n{}\n", verdict(&p.results))?;
@@ -107,7 +120,10 @@ fn write_report(md: &mut String, p: &DemoReport) -> std::fmt::Result {
          resolution ratio; segmentation's positive class is static; mIoU is the official value (a class \
          absent from a frame scores 0), mIoU (present classes) scores it 1. The ego-motion oracle uses the \
          recorded ego motion as every point's flow: what a method that only gets the static world right \
-         can reach. One run of one seed: it does not rank methods whose scores are within seed noise \
+         can reach. Doppler: each frame's velocity fitted to its radial velocities, the pair's motion from \
+         the two (rotation from the lateral velocity and the radar's mounting, calibrated once on the train \
+         split), every point moved by it, the fit's inliers static; learning-free and radar only. \
+         \"+ Doppler ego\": the model's flow and mask with that ego motion on its static points. One run of one seed: it does not rank methods whose scores are within seed noise \
          (docs/results.md).\n"
     )?;
     for m in p.results.all() {

@@ -75,6 +75,15 @@ pub enum EvalError {
     Kabsch(#[from] cmflow_geometry::KabschError),
     #[error("ICP: {0}")]
     Neighbors(#[from] cmflow_geometry::NeighborError),
+    #[error("Doppler ego motion of {frame}: {source}")]
+    Doppler {
+        frame: String,
+        source: cmflow_geometry::DopplerError,
+    },
+    #[error(
+        "Doppler ego motion of {frame}: the yaw-rate rotation needs the radar's mounting, which was not calibrated (calibrate it on a store's train split, or use the translation alone)"
+    )]
+    DopplerUncalibrated { frame: String },
     #[error("{path}: {source}")]
     Json { path: PathBuf, source: serde_json::Error },
     #[error(transparent)]

@@ -1,6 +1,6 @@
 //! Evaluation of 4D-radar scene flow (SPEC §5): per-frame scene-flow, motion-segmentation and
 //! ego-motion metrics, their frame averages, long-term odometry, the non-learned baselines
-//! (ICP and the ego-motion oracle) and Markdown/CSV/JSON reports.
+//! (ICP, Graph Prior, the Doppler ego motion and the ego-motion oracle) and Markdown/CSV/JSON reports.
 //!
 //! Conventions: a transform is the frame-1 → frame-2 radar transform, row-major 4×4 (as
 //! `Sample::radar2_from_radar1`); masks use 1 / `true` = static; metrics are computed in
@@ -9,6 +9,7 @@
 
 pub mod baseline;
 pub mod demo_report;
+pub mod doppler;
 pub mod ego;
 mod error;
 pub mod flow;
@@ -25,6 +26,10 @@ pub mod trajectory;
 
 pub use baseline::{IcpConfig, IcpResult, ego_oracle, icp, icp_baseline};
 pub use demo_report::{DemoReport, DemoResults, MethodResult, render_demo_report};
+pub use doppler::{
+    DopplerEgoConfig, DopplerRotation, YawCalibration, calibrate_yaw_rate, doppler_baseline, doppler_ego_sequence,
+    doppler_prediction, sample_doppler_ego, with_doppler_ego,
+};
 pub use ego::{EgoErrors, ego_errors, ego_errors_f32};
 pub use error::EvalError;
 pub use flow::{FlowMetrics, PointErrors, ThreeWayEpe, flow_metrics, three_way_epe};

@@ -67,7 +67,7 @@ fn golden_report_tables() {
 
 #[test]
 fn golden_demo_report() {
-    let s: Vec<Summary> = [0.05, 0.08, 0.2, 0.4, 0.1]
+    let s: Vec<Summary> = [0.05, 0.08, 0.2, 0.4, 0.1, 0.03, 0.09]
         .iter()
         .map(|&e| summary(e, [false, true, true], e / 10.0))
         .collect();
@@ -83,9 +83,11 @@ fn golden_demo_report() {
         seconds: 42.0,
         results: DemoResults {
             cross_modal: result("CMFlow (o,l,c)", &s[0]),
+            cross_modal_doppler: result("CMFlow (o,l,c) + Doppler ego", &s[5]),
             raflow: result("RaFlow", &s[1]),
             icp: result("ICP", &s[2]),
             graph_prior: result("Graph Prior", &s[3]),
+            doppler: result("Doppler", &s[6]),
             oracle: result("ego-motion oracle", &s[4]),
         },
         trajectory_table: "| clip | frames |\n| --- | --- |\n| c | 2 |\n",

@@ -1,5 +1,6 @@
 //! Geometry shared by every cmflow crate: rigid transforms, KITTI-style calibration and
-//! projection, oriented 3D boxes, closed-form weighted Kabsch and nearest neighbours.
+//! projection, oriented 3D boxes, closed-form weighted Kabsch, nearest neighbours and the radar's
+//! ego velocity from its Doppler.
 //!
 //! Conventions (see DESIGN.md): metres and radians; a transform named `a_from_b` maps
 //! coordinates in frame `b` into frame `a`; 3-vectors and 4×4 transforms use nalgebra's
@@ -7,12 +8,18 @@
 
 mod boxes;
 mod calib;
+mod doppler;
 mod kabsch;
 mod neighbors;
 mod transform;
 
 pub use boxes::{BoxCentre, CameraBox, OrientedBox};
 pub use calib::{Calibration, Pixel};
+pub use doppler::{
+    DopplerEgoMotion, DopplerError, DopplerFitConfig, EgoVelocity, VelocityPrior, YawObservation, YawRateModel,
+    doppler_ego_motion, ego_motion_from_velocities, fit_ego_velocity, fit_ego_velocity_near, fit_yaw_rate_model,
+    recorded_yaw_rate, static_radial_velocity,
+};
 pub use kabsch::{KabschError, weighted_kabsch};
 pub use neighbors::{Neighbor, NeighborError, PointIndex};
 pub use transform::{Transform3, TransformError, rigid_flow};

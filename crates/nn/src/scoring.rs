@@ -4,8 +4,10 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use cmflow_eval::{FrameMetrics, GraphPriorConfig, IcpConfig, Prediction, Summary};
-use cmflow_samples::Sample;
+use cmflow_eval::YawCalibration;
+use cmflow_eval::{DopplerEgoConfig, FrameMetrics, GraphPriorConfig, IcpConfig, Prediction, Summary};
+use cmflow_samples::{Sample, SampleStore};
+use cmflow_vod::Split;
 
 use crate::error::NnError;
 use crate::infer::load_trained;
@@ -13,14 +15,23 @@ use crate::infer::load_trained;
 /// What makes the predictions.
 #[derive(Clone, Debug)]
 pub enum Method {
-    /// A trained network: its run folder and checkpoint file (`best.safetensors` when None).
-    Model { run: PathBuf, checkpoint: Option<PathBuf> },
+    /// A trained network: its run folder and checkpoint file (`best.safetensors` when None);
+    /// with `doppler_ego`, its ego motion is replaced by the radar's Doppler ego motion
+    /// (test-time Doppler ego, [`cmflow_eval::with_doppler_ego`]).
+    Model {
+        run: PathBuf,
+        checkpoint: Option<PathBuf>,
+        doppler_ego: Option<DopplerEgoConfig>,
+    },
     /// Point-to-point ICP between pc1 and pc2 (the paper's non-learned baseline).
     Icp(IcpConfig),
     /// Graph Prior: per-pair optimisation of the flow (Chamfer + graph-Laplacian prior).
     GraphPrior(GraphPriorConfig),
     /// The recorded ego motion as the flow of every point (what static accuracy can give).
     EgoOracle,
+    /// The radar's Doppler ego motion as every point's flow, the Doppler fit's inliers as the
+    /// static mask: learning-free, radar only.
+    Doppler(DopplerEgoConfig),
 }
 
 /// A method's predictions and scores on one split.
@@ -48,6 +59,8 @@ pub enum ScoreError {
     },
     #[error("scoring: {0}")]
     Eval(#[from] cmflow_eval::EvalError),
+    #[error("sample store: {0}")]
+    Store(#[from] cmflow_samples::SampleError),
 }
 
 /// Runs `method` over `samples` (in store order, so CMFlow(T)'s state follows the clips) and
@@ -55,7 +68,33 @@ pub enum ScoreError {
 pub fn score(method: &Method, samples: &[Sample], tick: &dyn Fn()) -> Result<Scored, ScoreError> {
     let start = Instant::now();
     let predictions = match method {
-        Method::Model { run, checkpoint } => predict_with_model(run, checkpoint.as_deref(), samples, tick)?,
+        Method::Model {
+            run,
+            checkpoint,
+            doppler_ego,
+        } => {
+            let network = predict_with_model(run, checkpoint.as_deref(), samples, tick)?;
+            match doppler_ego {
+                Some(config) => replace_ego_by_doppler(samples, network, config),
+                None => network,
+            }
+        }
+        Method::Doppler(config) => {
+            let egos = cmflow_eval::doppler_ego_sequence(samples, config);
+            samples
+                .iter()
+                .zip(egos)
+                .map(|(s, ego)| {
+                    tick();
+                    ego.map(|ego| cmflow_eval::doppler_prediction(s, &ego))
+                        .map_err(|e| ScoreError::Predict {
+                            method: "Doppler",
+                            sample: s.info.id.clone(),
+                            message: e.to_string(),
+                        })
+                })
+                .collect::<Result<_, _>>()?
+        }
         Method::Icp(config) => samples
             .iter()
             .map(|s| {
@@ -101,6 +140,64 @@ pub fn score(method: &Method, samples: &[Sample], tick: &dyn Fn()) -> Result<Sco
         predictions,
         seconds_per_frame,
     })
+}
+
+/// Calibrates the radar's yaw-rate model once on the store's train split, whose recorded ego
+/// motion plays the drive with the odometer (at test time only the radar is read), and logs
+/// the fitted mounting.
+pub fn calibrate_doppler_on_store(store: &Path) -> Result<YawCalibration, ScoreError> {
+    let train = SampleStore::new(store).load_split(Split::Train, None)?;
+    let calibration = cmflow_eval::calibrate_yaw_rate(&train, &cmflow_geometry::DopplerFitConfig::default())?;
+    tracing::info!(
+        "Doppler yaw-rate model from {} of {} train pairs: radar {:.3} m ahead of the no-slip point, lateral/forward {:.4}, rms yaw-rate error {:.3}°/s",
+        calibration.pairs,
+        calibration.offered,
+        calibration.model.forward_offset_m,
+        calibration.model.lateral_per_forward,
+        calibration.rms_yaw_rate_error.to_degrees()
+    );
+    Ok(calibration)
+}
+
+impl Method {
+    /// The Doppler settings this method uses, if any.
+    fn doppler_mut(&mut self) -> Option<&mut DopplerEgoConfig> {
+        match self {
+            Method::Doppler(config) => Some(config),
+            Method::Model { doppler_ego, .. } => doppler_ego.as_mut(),
+            _ => None,
+        }
+    }
+
+    /// Fills in the radar's mounting where the method's Doppler rotation needs it, calibrated
+    /// on `store`'s train split; a method without Doppler is returned as it is.
+    pub fn calibrated_on(mut self, store: &Path) -> Result<Self, ScoreError> {
+        if let Some(config) = self.doppler_mut()
+            && config.needs_calibration()
+        {
+            config.yaw = Some(calibrate_doppler_on_store(store)?.model);
+        }
+        Ok(self)
+    }
+}
+
+/// Test-time Doppler ego: each pair's network prediction with the Doppler ego motion on its
+/// static points. A pair whose Doppler fit fails (too few returns, no consensus) keeps the
+/// network's own ego motion, with a warning naming the pair.
+fn replace_ego_by_doppler(samples: &[Sample], network: Vec<Prediction>, config: &DopplerEgoConfig) -> Vec<Prediction> {
+    let egos = cmflow_eval::doppler_ego_sequence(samples, config);
+    samples
+        .iter()
+        .zip(network)
+        .zip(egos)
+        .map(|((s, p), ego)| match ego {
+            Ok(ego) => cmflow_eval::with_doppler_ego(s, &p, &ego),
+            Err(e) => {
+                tracing::warn!("{e}; the network's own ego motion is kept for this pair");
+                p
+            }
+        })
+        .collect()
 }
 
 /// Full clouds, batch 1, frame after frame on the CPU; CMFlow(T)'s GRU state is restarted as

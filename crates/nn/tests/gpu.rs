@@ -219,6 +219,7 @@ fn loss_and_gradients(
     let targets = build_targets(
         samples,
         &opts,
+        &[],
         supervision,
         Compat::Fixed,
         &CameraModel::default(),

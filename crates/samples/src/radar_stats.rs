@@ -19,11 +19,18 @@
 //! 0.05 m beyond the ego motion), and two more figures follow: the share of truly moving
 //! points whose `|v_r_comp|` is under 0.3 m/s (movers the odometer label S^v cannot see),
 //! and S^v's false-moving rate (truly static points that S^v calls moving).
+//!
+//! Every frame also gets the radar's own ego-velocity fit from its Doppler
+//! ([`cmflow_geometry::fit_ego_velocity`], on all filtered points): the share of returns it
+//! keeps as static, its residual σ, and how far the fitted velocity lies from the one the log's
+//! ego compensation implies (`v_r − v_r_compensated = −d · v_s`, fitted exactly).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use cmflow_geometry::{BoxCentre, Calibration, OrientedBox, Transform3, Vec3, rigid_flow};
+use cmflow_geometry::{
+    BoxCentre, Calibration, DopplerFitConfig, OrientedBox, Transform3, Vec3, fit_ego_velocity, rigid_flow,
+};
 use cmflow_supervision::radial_velocity_static;
 use cmflow_vod::{
     ClipSet, FrameId, ObjectClass, ObjectLabel, RadarPoint, Split, VodError, VodLayout, read_calib, read_labels,
@@ -119,6 +126,22 @@ pub struct RadarStats {
     pub moving_points: usize,
     pub slow_mover_share: Option<f64>,
     pub sv_false_moving_rate: Option<f64>,
+    /// The per-frame Doppler ego-velocity fit ([`cmflow_geometry::fit_ego_velocity`] on every
+    /// filtered point): frames it succeeded on, and on which it failed.
+    #[serde(default)]
+    pub doppler_fit_frames: usize,
+    #[serde(default)]
+    pub doppler_fit_failures: usize,
+    /// Share of a frame's returns the fit keeps as static (inliers).
+    #[serde(default)]
+    pub doppler_inlier_share: Option<Spread>,
+    /// Standard deviation of the inliers' residuals per frame, m/s.
+    #[serde(default)]
+    pub doppler_residual_sigma_mps: Option<Spread>,
+    /// ‖fitted − odometer-derived velocity‖ per frame, m/s; the odometer-derived velocity is
+    /// the exact least-squares fit of `v_r − v_r_compensated` (the log's compensation).
+    #[serde(default)]
+    pub doppler_vs_odometer_mps: Option<Spread>,
 }
 
 /// What went wrong, naming the file.
@@ -337,6 +360,10 @@ struct Accumulator {
     slow_moving: usize,
     truly_static: usize,
     sv_false_moving: usize,
+    doppler_fit_failures: usize,
+    doppler_inlier_share: Vec<f64>,
+    doppler_residual_sigma: Vec<f64>,
+    doppler_vs_odometer: Vec<f64>,
 }
 
 impl Accumulator {
@@ -345,6 +372,7 @@ impl Accumulator {
         self.per_frame.push(f.points.len() as f64);
         self.ranges.extend(f.points.iter().map(|p| xyz(p).norm()));
         self.rcs.extend(f.points.iter().map(|p| f64::from(p.rcs)));
+        self.add_doppler_fit(f);
         let Some(boxes) = &f.boxes else { return };
         self.annotated_frames += 1;
         for p in f.near(params) {
@@ -360,6 +388,33 @@ impl Accumulator {
             } else {
                 self.off_box_large += usize::from(large);
             }
+        }
+    }
+
+    /// The frame's Doppler ego-velocity fit, and its difference to the velocity the log's own
+    /// ego compensation implies.
+    fn add_doppler_fit(&mut self, f: &StatFrame) {
+        let positions: Vec<Vec3> = f.points.iter().map(xyz).collect();
+        let v_r: Vec<f64> = f.points.iter().map(|p| f64::from(p.v_r)).collect();
+        let config = DopplerFitConfig::default();
+        let fit = match fit_ego_velocity(&positions, &v_r, &config) {
+            Ok(fit) => fit,
+            Err(e) => {
+                tracing::debug!("Doppler fit failed on a frame: {e}");
+                self.doppler_fit_failures += 1;
+                return;
+            }
+        };
+        self.doppler_inlier_share.push(fit.inlier_share());
+        self.doppler_residual_sigma.push(fit.residual_sigma_mps);
+        // v_r − v_r_comp = −d·v_s exactly: every point is an inlier of this fit.
+        let ego_part: Vec<f64> = f
+            .points
+            .iter()
+            .map(|p| f64::from(p.v_r) - f64::from(p.v_r_compensated))
+            .collect();
+        if let Ok(odometer) = fit_ego_velocity(&positions, &ego_part, &config) {
+            self.doppler_vs_odometer.push((fit.velocity - odometer.velocity).norm());
         }
     }
 
@@ -425,6 +480,11 @@ impl Accumulator {
             moving_points: self.moving,
             slow_mover_share: share(self.slow_moving, self.moving),
             sv_false_moving_rate: share(self.sv_false_moving, self.truly_static),
+            doppler_fit_frames: self.doppler_inlier_share.len(),
+            doppler_fit_failures: self.doppler_fit_failures,
+            doppler_inlier_share: Spread::of(self.doppler_inlier_share),
+            doppler_residual_sigma_mps: Spread::of(self.doppler_residual_sigma),
+            doppler_vs_odometer_mps: Spread::of(self.doppler_vs_odometer),
         }
     }
 }

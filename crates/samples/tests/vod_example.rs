@@ -62,3 +62,35 @@ fn real_frame_filters_and_pairs_with_itself() {
     assert!(sample.gt_flow.unwrap().iter().flatten().all(|v| v.abs() < 1e-5));
     assert!(sample.gt_static.unwrap().iter().all(|s| *s == 1));
 }
+
+/// The radar's own ego-velocity fit on the three real frames: most returns are static, the
+/// inliers' Doppler residual is centimetres per second, and the fitted velocity agrees with the
+/// one VoD's own ego compensation (`v_r − v_r_compensated`) implies.
+#[test]
+fn doppler_fit_on_real_frames_agrees_with_the_odometer() {
+    let Some(shared) = testing::shared_dir() else { return };
+    let request = cmflow_samples::RadarStatsRequest {
+        root: shared.join("data/vod-example"),
+        clips: None,
+        split: None,
+        frames: None,
+        prepare: PrepareConfig::default(),
+        params: cmflow_samples::RadarStatsParams::default(),
+    };
+    let stats = cmflow_samples::radar_stats(&request).unwrap();
+    eprintln!(
+        "Doppler fit: {} frames ({} failed), inliers {:?}, residual σ {:?} m/s, vs odometer {:?} m/s",
+        stats.doppler_fit_frames,
+        stats.doppler_fit_failures,
+        stats.doppler_inlier_share,
+        stats.doppler_residual_sigma_mps,
+        stats.doppler_vs_odometer_mps
+    );
+    assert_eq!((stats.doppler_fit_frames, stats.doppler_fit_failures), (3, 0));
+    let inliers = stats.doppler_inlier_share.unwrap();
+    assert!(inliers.p10 > 0.6, "{inliers:?}");
+    let sigma = stats.doppler_residual_sigma_mps.unwrap();
+    assert!(sigma.p90 < 0.05, "{sigma:?}");
+    let off = stats.doppler_vs_odometer_mps.unwrap();
+    assert!(off.p90 < 0.05, "{off:?}");
+}

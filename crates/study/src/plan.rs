@@ -9,19 +9,28 @@
 //!
 //! [[config]]
 //! name = "cmflow"
-//! method = "cmflow"              # cmflow | cmflow-t | raflow | icp | graph-prior | ego-oracle
+//! method = "cmflow"              # cmflow | cmflow-t | raflow | icp | graph-prior | ego-oracle | doppler
 //! size = "small"                 # paper | small (default small)
-//! supervision = "o,l,c"          # none | o | o,l | o,c | o,l,c | gt | jgwtf | pointpwc
+//! supervision = "o,l,c"          # none | o | o,l | o,c | o,l,c | d | d,l | d,l,c | gt | jgwtf | pointpwc
 //!                                # (default: o,l,c; none for raflow)
+//! ego = "network"                # network | doppler: whose ego motion a model's flow uses at test time
+//! doppler_rotation = "yaw-rate"  # yaw-rate | none: the Doppler ego motion's rotation (method doppler,
+//!                                # ego doppler and supervision d)
 //! epochs = 16
 //! train_fraction = 1.0           # optional
 //! compat = "fixed"               # optional
 //! seeds = [1, 2, 3, 4, 5]        # optional: overrides the plan's seeds
+//!
+//! [[config]]
+//! name = "cmflow+doppler-ego"
+//! rescore = "cmflow"             # no training of its own: the runs of config "cmflow" (listed
+//! ego = "doppler"                # earlier), scored with another ego; takes its seeds
 //! ```
 
 use std::path::{Path, PathBuf};
 
-use cmflow_nn::loss::Supervision;
+use cmflow_eval::{DopplerEgoConfig, DopplerRotation};
+use cmflow_nn::loss::{DopplerCueConfig, Supervision};
 use cmflow_nn::scoring::Method;
 use cmflow_nn::train::TrainConfig;
 use cmflow_nn::{ModelKind, SizePreset};
@@ -58,6 +67,13 @@ pub struct ConfigSpec {
     pub train_fraction: Option<f64>,
     pub compat: Option<String>,
     pub seeds: Option<Vec<u64>>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ego: Option<String>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub doppler_rotation: Option<String>,
+    /// Re-score the trained runs of this (earlier) config instead of training.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rescore: Option<String>,
 }
 
 /// What a config runs.
@@ -69,11 +85,26 @@ pub enum Recipe {
     Baseline(Method),
 }
 
+impl Recipe {
+    /// The training config of a learned recipe.
+    pub fn train_config(&self) -> Option<&TrainConfig> {
+        match self {
+            Recipe::Train(cfg) => Some(cfg),
+            Recipe::Baseline(_) => None,
+        }
+    }
+}
+
 /// A resolved config.
 #[derive(Clone, Debug)]
 pub struct StudyConfig {
     pub name: String,
     pub recipe: Recipe,
+    /// Learned configs: the radar's Doppler ego motion in place of the network's at test time.
+    pub doppler_ego: Option<DopplerEgoConfig>,
+    /// Learned configs: the config whose run folders this one scores (itself, unless
+    /// `rescore` names another).
+    pub trains_as: String,
     /// The seeds it runs with (one, `0`, for a baseline).
     pub seeds: Vec<u64>,
 }
@@ -131,11 +162,11 @@ impl Plan {
                 .map(|s| s.parse::<Split>())
                 .collect::<Result<_, _>>()?
         };
-        let configs = file
-            .configs
-            .iter()
-            .map(|c| resolve_config(c, &file.seeds).map_err(|e| format!("config {:?}: {e}", c.name)))
-            .collect::<Result<_, _>>()?;
+        let mut configs: Vec<StudyConfig> = Vec::with_capacity(file.configs.len());
+        for c in &file.configs {
+            let resolved = resolve_config(c, &file.seeds, &configs).map_err(|e| format!("config {:?}: {e}", c.name))?;
+            configs.push(resolved);
+        }
         Ok(Self {
             store: if file.store.is_absolute() {
                 file.store.clone()
@@ -158,12 +189,74 @@ impl Plan {
     }
 }
 
-fn resolve_config(c: &ConfigSpec, plan_seeds: &[u64]) -> Result<StudyConfig, String> {
+fn doppler_rotation(c: &ConfigSpec) -> Result<DopplerRotation, String> {
+    match c.doppler_rotation.as_deref() {
+        None | Some("yaw-rate") => Ok(DopplerRotation::YawRate),
+        Some("none") => Ok(DopplerRotation::None),
+        Some("registration") => Ok(DopplerRotation::Registration),
+        Some(other) => Err(format!(
+            "doppler_rotation {other:?}: expected yaw-rate, registration or none"
+        )),
+    }
+}
+
+/// `ego` of a learned config: `None` for the network's own.
+fn doppler_ego(c: &ConfigSpec) -> Result<Option<DopplerEgoConfig>, String> {
+    match c.ego.as_deref() {
+        None | Some("network") => Ok(None),
+        Some("doppler") => Ok(Some(DopplerEgoConfig {
+            rotation: doppler_rotation(c)?,
+            ..DopplerEgoConfig::default()
+        })),
+        Some(other) => Err(format!("ego {other:?}: expected network or doppler")),
+    }
+}
+
+/// A `rescore` config: the earlier learned config's recipe and seeds, its own ego.
+fn resolve_rescore(c: &ConfigSpec, parent: &str, earlier: &[StudyConfig]) -> Result<StudyConfig, String> {
+    let trained = earlier
+        .iter()
+        .find(|e| e.name == parent)
+        .ok_or_else(|| format!("rescore {parent:?}: no such config earlier in the plan"))?;
+    if trained.recipe.train_config().is_none() {
+        return Err(format!("rescore {parent:?}: that config trains nothing"));
+    }
+    let own_training = c.size.is_some()
+        || c.supervision.is_some()
+        || c.epochs.is_some()
+        || c.batch_size.is_some()
+        || c.lr.is_some()
+        || c.train_fraction.is_some()
+        || c.compat.is_some()
+        || c.seeds.is_some();
+    let same_method = c.method.parse::<ModelKind>().ok() == trained.recipe.train_config().map(|cfg| cfg.model);
+    if own_training || !same_method {
+        return Err(format!(
+            "rescore {parent:?}: a re-scored config takes its method, training and seeds from {parent:?}; give only name, method (the same), rescore, ego and doppler_rotation"
+        ));
+    }
+    Ok(StudyConfig {
+        name: c.name.clone(),
+        recipe: trained.recipe.clone(),
+        doppler_ego: doppler_ego(c)?,
+        trains_as: trained.trains_as.clone(),
+        seeds: trained.seeds.clone(),
+    })
+}
+
+fn resolve_config(c: &ConfigSpec, plan_seeds: &[u64], earlier: &[StudyConfig]) -> Result<StudyConfig, String> {
+    if let Some(parent) = &c.rescore {
+        return resolve_rescore(c, parent, earlier);
+    }
     let seeds = c.seeds.clone().unwrap_or_else(|| plan_seeds.to_vec());
     let recipe = match c.method.as_str() {
         "icp" => Recipe::Baseline(Method::Icp(cmflow_eval::IcpConfig::default())),
         "ego-oracle" => Recipe::Baseline(Method::EgoOracle),
         "graph-prior" => Recipe::Baseline(Method::GraphPrior(cmflow_eval::GraphPriorConfig::default())),
+        "doppler" => Recipe::Baseline(Method::Doppler(DopplerEgoConfig {
+            rotation: doppler_rotation(c)?,
+            ..DopplerEgoConfig::default()
+        })),
         model => {
             let model: ModelKind = model.parse()?;
             let supervision: Supervision = match &c.supervision {
@@ -181,19 +274,26 @@ fn resolve_config(c: &ConfigSpec, plan_seeds: &[u64]) -> Result<StudyConfig, Str
                 lr: c.lr.unwrap_or(defaults.lr),
                 train_fraction: c.train_fraction,
                 compat: c.compat.as_deref().map_or(Ok(Compat::Fixed), str::parse)?,
+                doppler: DopplerCueConfig {
+                    rotation: doppler_rotation(c)?,
+                    yaw: None,
+                },
                 ..defaults
             }))
         }
     };
-    let seeds = match recipe {
-        Recipe::Baseline(_) => vec![0],
+    let (seeds, doppler_ego) = match recipe {
+        Recipe::Baseline(_) if c.ego.is_some() => return Err("ego applies to learned methods only".into()),
+        Recipe::Baseline(_) => (vec![0], None),
         Recipe::Train(_) if seeds.is_empty() => return Err("no seeds".into()),
-        Recipe::Train(_) => seeds,
+        Recipe::Train(_) => (seeds, doppler_ego(c)?),
     };
     Ok(StudyConfig {
         name: c.name.clone(),
         recipe,
         seeds,
+        doppler_ego,
+        trains_as: c.name.clone(),
     })
 }
 

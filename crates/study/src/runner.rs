@@ -5,9 +5,10 @@
 //! uninterrupted one (CPU). Runs are independent and each is deterministic, so running two
 //! at once (one training keeps about 1.2 of 2 cores busy) changes no number.
 
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use cmflow_eval::{Summary, TrajectoryMetrics};
@@ -118,6 +119,7 @@ pub fn run_study(
     let state = Mutex::new((rows, 0usize));
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
+    let locks = RunLocks::default();
     let worker = || -> Result<(), StudyError> {
         while !failed.load(Ordering::Relaxed) {
             let Some(&index) = pending.get(next.fetch_add(1, Ordering::Relaxed)) else {
@@ -133,7 +135,7 @@ pub fn run_study(
                 seed: *seed,
                 eta_seconds: (done > 0).then(|| started.elapsed().as_secs_f64() / done as f64 * left as f64),
             });
-            let new = run_one(plan, config, *seed, &splits, out, progress).inspect_err(|_| {
+            let new = run_one(plan, (config, *seed), &splits, out, &locks, progress).inspect_err(|_| {
                 failed.store(true, Ordering::Relaxed);
             })?;
             let mut guard = state.lock().map_err(|_| StudyError::Results {
@@ -228,12 +230,20 @@ pub fn run_dir(out: &Path, config: &str, seed: u64) -> PathBuf {
     out.join("runs").join(config).join(format!("seed-{seed}"))
 }
 
+/// One lock per run folder that several configs share (see [`StudyConfig::trains_as`]).
+type RunLocks = Mutex<HashMap<PathBuf, Arc<Mutex<()>>>>;
+
+fn run_lock(locks: &RunLocks, run: &Path) -> Arc<Mutex<()>> {
+    let mut map = locks.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    map.entry(run.to_owned()).or_default().clone()
+}
+
 fn run_one(
     plan: &Plan,
-    config: &StudyConfig,
-    seed: u64,
+    (config, seed): (&StudyConfig, u64),
     splits: &[(Split, Vec<Sample>)],
     out: &Path,
+    locks: &RunLocks,
     progress: &(dyn Fn(StudyProgress) + Sync),
 ) -> Result<Vec<ResultRow>, StudyError> {
     let (method, best_epoch, epochs, train_seconds) = match &config.recipe {
@@ -243,7 +253,14 @@ fn run_one(
                 seed,
                 ..(**base).clone()
             };
-            let run = run_dir(out, &config.name, seed);
+            let run = run_dir(out, &config.trains_as, seed);
+            // A re-scoring config and its trained config share the run folder: one trains it
+            // while the other waits, then finds it finished.
+            let lock = run_lock(locks, &run);
+            let _training = lock.lock().map_err(|_| StudyError::Train {
+                run: run.clone(),
+                message: "a run panicked while training this folder".into(),
+            })?;
             let on_train = |event| {
                 progress(StudyProgress::Training {
                     config: &config.name,
@@ -256,13 +273,22 @@ fn run_one(
                 message: e.to_string(),
             })?;
             (
-                Method::Model { run, checkpoint: None },
+                Method::Model {
+                    run,
+                    checkpoint: None,
+                    doppler_ego: config.doppler_ego,
+                },
                 report.best_epoch,
                 Some(report.epochs.len()),
                 report.epochs.iter().map(|e| e.seconds).sum(),
             )
         }
     };
+    let method = method.calibrated_on(&plan.store).map_err(|e| StudyError::Score {
+        config: config.name.clone(),
+        seed,
+        message: e.to_string(),
+    })?;
     let mut rows = Vec::new();
     for (split, samples) in splits {
         let t1 = Instant::now();

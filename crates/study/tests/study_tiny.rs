@@ -211,3 +211,67 @@ fn an_interrupted_study_ends_with_the_numbers_of_an_uninterrupted_one() {
     let err = run_study(&other, &out, &StudyOptions::default(), &|_| {}).unwrap_err();
     assert!(err.to_string().contains("another plan"), "{err}");
 }
+
+/// A `rescore` config scores the runs of the config it names with the radar's Doppler ego
+/// motion, without training again (two jobs at once: one waits for the other's training);
+/// the Doppler baseline scores like the other baselines.
+#[test]
+fn a_rescore_config_reuses_the_training_and_the_doppler_baseline_scores() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = make_store(dir.path());
+    let text = format!(
+        r#"
+store = "{}"
+splits = ["test"]
+seeds = [1]
+reference = "cmflow"
+
+[[config]]
+name = "cmflow"
+method = "cmflow"
+supervision = "o"
+epochs = 1
+batch_size = 4
+
+[[config]]
+name = "cmflow+doppler-ego"
+method = "cmflow"
+rescore = "cmflow"
+ego = "doppler"
+
+[[config]]
+name = "doppler"
+method = "doppler"
+"#,
+        store.display()
+    );
+    let plan = Plan::resolve(toml::from_str::<PlanFile>(&text).unwrap(), Path::new(".")).unwrap();
+    let out = dir.path().join("study");
+    let options = StudyOptions {
+        max_runs: None,
+        jobs: 2,
+    };
+    let rows = run_study(&plan, &out, &options, &|_| {}).unwrap();
+    let names: Vec<&str> = rows.iter().map(|r| r.config.as_str()).collect();
+    assert_eq!(names, ["cmflow", "cmflow+doppler-ego", "doppler"]);
+    assert!(
+        !out.join("runs").join("cmflow+doppler-ego").exists(),
+        "no training of its own"
+    );
+    let (own, rescored) = (&rows[0], &rows[1]);
+    assert_eq!((own.epochs, rescored.epochs), (Some(1), Some(1)));
+    // Another ego motion (after one epoch the model may call every point moving, so that its
+    // flow, and the EPE, need not change).
+    assert_ne!(own.summary.rte_m, rescored.summary.rte_m);
+    assert!(rows.iter().all(|r| r.summary.epe.is_finite()));
+    // A rescore must name an earlier learned config and bring nothing of its own training.
+    for bad in [
+        "[[config]]\nname = \"x\"\nmethod = \"cmflow\"\nrescore = \"nope\"\n",
+        "[[config]]\nname = \"a\"\nmethod = \"cmflow\"\n[[config]]\nname = \"x\"\nmethod = \"cmflow\"\nrescore = \"a\"\nepochs = 3\n",
+        "[[config]]\nname = \"i\"\nmethod = \"icp\"\n[[config]]\nname = \"x\"\nmethod = \"cmflow\"\nrescore = \"i\"\n",
+    ] {
+        let text = format!("store = \"s\"\nseeds = [1]\n{bad}");
+        let err = Plan::resolve(toml::from_str::<PlanFile>(&text).unwrap(), Path::new(".")).unwrap_err();
+        assert!(err.contains("rescore"), "{err}");
+    }
+}

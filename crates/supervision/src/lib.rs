@@ -28,7 +28,8 @@ pub use compat::Compat;
 pub use doppler::{DopplerCheckParams, doppler_check};
 pub use ground_truth::{GroundTruth, ground_truth};
 pub use motion_labels::{
-    MotionLabelParams, MotionLabels, ego_radial_velocity, lidar_moving, motion_labels, radial_velocity_static,
+    MotionLabelParams, MotionLabels, doppler_velocity_static, ego_radial_velocity, fuse_with_lidar, lidar_moving,
+    motion_labels, radial_velocity_static,
 };
 pub use stationary::{StationaryTrackParams, freeze_stationary_tracks};
 

@@ -70,11 +70,32 @@ pub fn radial_velocity_static(
         .zip(v_r)
         .map(|(ego, measured)| (measured - ego).abs())
         .collect();
+    static_by_residual(&residuals, threshold)
+}
+
+/// S^v's rule on absolute radial-velocity residuals: static where `residual − mean < threshold`.
+fn static_by_residual(residuals: &[f64], threshold: f64) -> Vec<bool> {
     if residuals.is_empty() {
         return Vec::new();
     }
     let mean = residuals.iter().sum::<f64>() / residuals.len() as f64;
     residuals.iter().map(|r| r - mean < threshold).collect()
+}
+
+/// The Doppler cue's S^v: S^v's rule with the radial velocity a static point shows to a sensor
+/// moving at `sensor_velocity` (the frame's Doppler ego-velocity fit, radar frame) in place of
+/// the odometer's finite-difference one. The rotation does not enter: it adds no radial
+/// velocity.
+pub fn doppler_velocity_static(points: &[Vec3], v_r: &[f64], sensor_velocity: &Vec3, threshold: f64) -> Vec<bool> {
+    let residuals: Vec<f64> = points
+        .iter()
+        .zip(v_r)
+        .map(|(p, measured)| {
+            let ego = cmflow_geometry::static_radial_velocity(p, sensor_velocity).unwrap_or(0.0);
+            (measured - ego).abs()
+        })
+        .collect();
+    static_by_residual(&residuals, threshold)
 }
 
 /// S^l: moving where the point is foreground and `‖f_r − f_box‖ ≥ threshold`.
@@ -104,6 +125,20 @@ pub fn motion_labels(
     params: &MotionLabelParams,
 ) -> MotionLabels {
     let radial_static = radial_velocity_static(points, v_r, radar2_from_radar1, dt, params.radial_velocity_threshold);
+    fuse_with_lidar(radial_static, points, radar2_from_radar1, foreground, box_flow, params)
+}
+
+/// S^l from the box flow against `radar2_from_radar1`'s rigid flow, and S̄ = S^v static and
+/// S^l not moving, for a given S^v (the odometer's, or the Doppler cue's). Empty
+/// `foreground`/`box_flow`: S^l all static.
+pub fn fuse_with_lidar(
+    radial_static: Vec<bool>,
+    points: &[Vec3],
+    radar2_from_radar1: &Transform3,
+    foreground: &[bool],
+    box_flow: &[Vec3],
+    params: &MotionLabelParams,
+) -> MotionLabels {
     let lidar_moving = if foreground.len() == points.len() && box_flow.len() == points.len() {
         lidar_moving(points, radar2_from_radar1, foreground, box_flow, params.lidar_threshold)
     } else {

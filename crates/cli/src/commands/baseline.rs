@@ -1,9 +1,27 @@
-//! `cmflow baseline icp|graph-prior|ego-oracle`: the non-learned references, scored exactly
+//! `cmflow baseline icp|graph-prior|ego-oracle|doppler`: the non-learned references, scored exactly
 //! like a model.
 
 use std::path::PathBuf;
 
-use cmflow_eval::{GraphPriorConfig, IcpConfig};
+use cmflow_eval::{DopplerEgoConfig, DopplerRotation, GraphPriorConfig, IcpConfig};
+
+/// `--rotation` of the Doppler baseline.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum RotationArg {
+    YawRate,
+    Registration,
+    None,
+}
+
+impl From<RotationArg> for DopplerRotation {
+    fn from(r: RotationArg) -> Self {
+        match r {
+            RotationArg::YawRate => DopplerRotation::YawRate,
+            RotationArg::Registration => DopplerRotation::Registration,
+            RotationArg::None => DopplerRotation::None,
+        }
+    }
+}
 use cmflow_vod::Split;
 
 use super::scoring::{self, Method};
@@ -17,6 +35,11 @@ pub enum Which {
     GraphPrior,
     /// The recorded ego motion as every point's flow: the bound of static-point accuracy.
     EgoOracle,
+    /// The radar's own Doppler: each frame's velocity fitted to its radial velocities, the
+    /// pair's ego motion from the two (rotation by the yaw-rate model, its mounting calibrated
+    /// on the store's train split); every point's flow is that motion's, the fit's inliers
+    /// are static. Learning-free, radar only.
+    Doppler,
 }
 
 #[derive(clap::Args)]
@@ -38,6 +61,11 @@ pub struct Args {
     /// Graph Prior: weight λ of the smoothness prior.
     #[arg(long, default_value_t = GraphPriorConfig::default().lambda)]
     lambda: f64,
+    /// Doppler: where the rotation comes from (yaw-rate: from the lateral velocity and the
+    /// mounting calibrated on the train split; registration: the yaw that aligns the two
+    /// frames' static returns, translation fixed; none: the translation alone).
+    #[arg(long, value_enum, default_value_t = RotationArg::YawRate)]
+    rotation: RotationArg,
     #[command(flatten)]
     outputs: super::eval::Outputs,
 }
@@ -62,6 +90,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "Graph Prior",
         ),
         Which::EgoOracle => (Method::EgoOracle, "ego-motion oracle"),
+        Which::Doppler => (
+            Method::Doppler(DopplerEgoConfig {
+                rotation: args.rotation.into(),
+                ..DopplerEgoConfig::default()
+            })
+            .calibrated_on(&args.store)?,
+            "Doppler",
+        ),
     };
     let samples = scoring::load_split(&args.store, args.split)?;
     let scored = scoring::score(&method, &samples, name)?;

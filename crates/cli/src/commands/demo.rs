@@ -1,6 +1,7 @@
 //! `cmflow demo`: the README's main job. Simulate the `demo` preset, prepare its samples with
 //! every cross-modal label, train CMFlow (small) with the cross-modal losses and the RaFlow
-//! baseline (self-supervised losses only), evaluate both, ICP and Graph Prior on the test split, and write a
+//! baseline (self-supervised losses only), evaluate both (CMFlow also with the radar's Doppler ego
+//! motion), ICP, Graph Prior and the Doppler baseline on the test split, and write a
 //! report with the table, the loss curves and pictures. Each stage reuses its finished work.
 
 use std::path::{Path, PathBuf};
@@ -119,6 +120,8 @@ const RAFLOW: &str = "RaFlow";
 const ICP: &str = "ICP";
 const ORACLE: &str = "ego-motion oracle";
 const GRAPH_PRIOR: &str = "Graph Prior";
+const CROSS_MODAL_DOPPLER: &str = "CMFlow (o,l,c) + Doppler ego";
+const DOPPLER: &str = "Doppler";
 
 /// The config of one of the two trained models: CMFlow with every cross-modal loss, or RaFlow.
 fn train_config(args: &Args, model: ModelKind) -> TrainConfig {
@@ -190,14 +193,28 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut trained = |name: &'static str, dir: &str, model| -> anyhow::Result<Method> {
         let run = runs.join(dir);
         logs.push((name, train_once(name, &train_config(&args, model), &store, &run)?));
-        Ok(Method::Model { run, checkpoint: None })
+        Ok(Method::Model {
+            run,
+            checkpoint: None,
+            doppler_ego: None,
+        })
     };
     let cross_modal = trained(CROSS_MODAL, "cmflow", ModelKind::Cmflow)?;
     let raflow = trained(RAFLOW, "raflow", ModelKind::Raflow)?;
 
     let test = scoring::load_split(&store, Split::Test)?;
+    // The radar's mounting for the Doppler rotation, calibrated once on the train split.
+    let doppler_ego =
+        cmflow_eval::DopplerEgoConfig::yaw_rate(cmflow_nn::scoring::calibrate_doppler_on_store(&store)?.model);
+    let cross_modal_doppler = Method::Model {
+        run: runs.join("cmflow"),
+        checkpoint: None,
+        doppler_ego: Some(doppler_ego),
+    };
     let scores = DemoScores {
         cross_modal: scoring::score(&cross_modal, &test, CROSS_MODAL)?,
+        cross_modal_doppler: scoring::score(&cross_modal_doppler, &test, CROSS_MODAL_DOPPLER)?,
+        doppler: scoring::score(&Method::Doppler(doppler_ego), &test, DOPPLER)?,
         raflow: scoring::score(&raflow, &test, RAFLOW)?,
         icp: scoring::score(&Method::Icp(cmflow_eval::IcpConfig::default()), &test, ICP)?,
         graph_prior: scoring::score(
@@ -270,9 +287,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// The demo's methods by role (not by position).
 struct DemoScores {
     cross_modal: Scored,
+    cross_modal_doppler: Scored,
     raflow: Scored,
     icp: Scored,
     graph_prior: Scored,
+    doppler: Scored,
     oracle: Scored,
 }
 
@@ -287,9 +306,11 @@ impl DemoScores {
         }
         DemoResults {
             cross_modal: result(CROSS_MODAL, &self.cross_modal),
+            cross_modal_doppler: result(CROSS_MODAL_DOPPLER, &self.cross_modal_doppler),
             raflow: result(RAFLOW, &self.raflow),
             icp: result(ICP, &self.icp),
             graph_prior: result(GRAPH_PRIOR, &self.graph_prior),
+            doppler: result(DOPPLER, &self.doppler),
             oracle: result(ORACLE, &self.oracle),
         }
     }

@@ -23,8 +23,20 @@ pub struct Args {
     store: PathBuf,
     #[arg(long, default_value = "test")]
     split: Split,
+    /// Where the ego motion comes from: the network's own (Kabsch on its static points), or
+    /// the radar's Doppler (test-time Doppler ego: the static points' flow is recomputed from
+    /// it; the radar's mounting is calibrated once on the store's train split).
+    #[arg(long, value_enum, default_value_t = EgoSource::Network)]
+    ego: EgoSource,
     #[command(flatten)]
     outputs: Outputs,
+}
+
+/// `--ego`: whose ego motion a network's prediction uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EgoSource {
+    Network,
+    Doppler,
 }
 
 /// Where the scores go besides the printed tables (shared with `baseline`).
@@ -104,7 +116,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let name = run
         .file_name()
         .map_or("model".into(), |n| n.to_string_lossy().into_owned());
-    let method = Method::Model { run, checkpoint };
+    let doppler_ego = match args.ego {
+        EgoSource::Network => None,
+        EgoSource::Doppler => Some(cmflow_eval::DopplerEgoConfig::default()),
+    };
+    let method = Method::Model {
+        run,
+        checkpoint,
+        doppler_ego,
+    }
+    .calibrated_on(&args.store)?;
     let scored = scoring::score(&method, &samples, "eval").with_context(|| format!("evaluate {name}"))?;
     report(&name, &scored, &samples, &args.outputs)
 }

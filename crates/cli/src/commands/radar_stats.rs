@@ -78,6 +78,11 @@ pub fn render(s: &RadarStats) -> String {
             format!("{:.1} / {:.1} / {:.1}{unit}", v.p10, v.median, v.p90)
         })
     };
+    let mps = |v: Option<cmflow_samples::radar_stats::Spread>| {
+        v.map_or("–".into(), |v| {
+            format!("{:.3} / {:.3} / {:.3} m/s", v.p10, v.median, v.p90)
+        })
+    };
     let rows = [
         ("frames (annotated)", format!("{} ({})", s.frames, s.annotated_frames)),
         ("points after the filter", s.points.to_string()),
@@ -97,6 +102,29 @@ pub fn render(s: &RadarStats) -> String {
         ("truly moving points", s.moving_points.to_string()),
         ("movers with |v_r_comp| < 0.3 (unseen by S^v)", pct(s.slow_mover_share)),
         ("S^v false-moving rate", pct(s.sv_false_moving_rate)),
+        (
+            "Doppler ego-velocity fit: frames (failed)",
+            format!("{} ({})", s.doppler_fit_frames, s.doppler_fit_failures),
+        ),
+        (
+            "Doppler fit inliers p10 / median / p90",
+            s.doppler_inlier_share.map_or("–".into(), |v| {
+                format!(
+                    "{:.1} / {:.1} / {:.1} %",
+                    100.0 * v.p10,
+                    100.0 * v.median,
+                    100.0 * v.p90
+                )
+            }),
+        ),
+        (
+            "Doppler fit residual σ p10 / median / p90",
+            mps(s.doppler_residual_sigma_mps),
+        ),
+        (
+            "|fit − odometer velocity| p10 / median / p90",
+            mps(s.doppler_vs_odometer_mps),
+        ),
     ];
     let width = rows.iter().map(|(k, _)| k.chars().count()).max().unwrap_or(0);
     rows.iter().map(|(k, v)| format!("{k:<width$}  {v}\n")).collect()

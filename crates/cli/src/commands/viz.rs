@@ -150,6 +150,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let method = Method::Model {
         run: args.run.clone(),
         checkpoint: None,
+        doppler_ego: None,
     };
     let scored = scoring::score(&method, &samples, "viz")?;
     let target = args.out.as_deref().map(|out| {

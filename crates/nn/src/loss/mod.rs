@@ -3,6 +3,7 @@
 //! Every term is a `[1]` tensor. Terms whose support is empty (no moving point, no LiDAR-moving
 //! point, no optical-flow point) contribute exactly 0, never NaN (SPEC §11).
 
+pub mod doppler_cue;
 pub mod self_supervised;
 pub mod targets;
 
@@ -12,7 +13,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::model::Output;
 use crate::model::kabsch::transform_points;
-pub use targets::{CameraModel, LossTargets, OptInfo, build_targets};
+pub use doppler_cue::{DopplerCue, DopplerCueConfig, doppler_cues};
+pub use targets::{CameraModel, EgoTranslationTarget, LossTargets, OptInfo, build_targets};
 
 const NORM_EPS: f32 = 1e-12;
 
@@ -27,6 +29,10 @@ const NORM_EPS: f32 = 1e-12;
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Supervision {
     pub odometer: bool,
+    /// `d`: the radar's own Doppler ego motion in the odometer's place (L_ego's target and the
+    /// S^v-style label; see [`doppler_cue`]). Exclusive with `odometer`.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub doppler: bool,
     pub lidar: bool,
     pub camera: bool,
     /// `gt`: the ground truth instead of any cue (the three above are then false).
@@ -60,6 +66,7 @@ impl SelfSupervisedLosses {
 impl Supervision {
     pub const NONE: Self = Self {
         odometer: false,
+        doppler: false,
         lidar: false,
         camera: false,
         ground_truth: false,
@@ -67,6 +74,7 @@ impl Supervision {
     };
     pub const ALL: Self = Self {
         odometer: true,
+        doppler: false,
         lidar: true,
         camera: true,
         ground_truth: false,
@@ -74,6 +82,7 @@ impl Supervision {
     };
     pub const GROUND_TRUTH: Self = Self {
         odometer: false,
+        doppler: false,
         lidar: false,
         camera: false,
         ground_truth: true,
@@ -90,7 +99,13 @@ impl Supervision {
 
     /// True when no cross-modal cue or ground truth is used (`none`, `jgwtf`, `pointpwc`).
     pub fn is_self_supervised(&self) -> bool {
-        !self.odometer && !self.ground_truth
+        !self.has_ego_cue() && !self.ground_truth
+    }
+
+    /// True when an ego-motion cue (the odometer `o` or the radar's Doppler `d`) supervises
+    /// L_ego and the motion label.
+    pub fn has_ego_cue(&self) -> bool {
+        self.odometer || self.doppler
     }
 
     /// The loss weights training uses: `weights` as given for the cue rows; for `gt` the
@@ -128,17 +143,25 @@ impl std::str::FromStr for Supervision {
         for part in s.split(',') {
             match part.trim() {
                 "o" => out.odometer = true,
+                "d" => out.doppler = true,
                 "l" => out.lidar = true,
                 "c" => out.camera = true,
                 other => {
                     return Err(format!(
-                        "unknown supervision cue {other:?} (o, l, c; or gt, jgwtf, pointpwc alone)"
+                        "unknown supervision cue {other:?} (o or d, then l, c; or gt, jgwtf, pointpwc alone)"
                     ));
                 }
             }
         }
-        if !out.odometer {
-            return Err(format!("supervision {s:?}: l and c need o (none, o, o,l, o,c, o,l,c)"));
+        if out.odometer && out.doppler {
+            return Err(format!(
+                "supervision {s:?}: o and d are two sources of the same ego-motion cue; give one"
+            ));
+        }
+        if !out.has_ego_cue() {
+            return Err(format!(
+                "supervision {s:?}: l and c need an ego-motion cue, o or d (none, o, o,l, o,c, o,l,c, d, d,l, …)"
+            ));
         }
         Ok(out)
     }
@@ -149,14 +172,14 @@ impl std::fmt::Display for Supervision {
         if self.ground_truth {
             return write!(f, "gt");
         }
-        if !self.odometer {
+        if !self.has_ego_cue() {
             return match self.self_supervised {
                 SelfSupervisedLosses::Raflow => write!(f, "none"),
                 SelfSupervisedLosses::Jgwtf => write!(f, "jgwtf"),
                 SelfSupervisedLosses::Pointpwc => write!(f, "pointpwc"),
             };
         }
-        write!(f, "o")?;
+        write!(f, "{}", if self.doppler { "d" } else { "o" })?;
         if self.lidar {
             write!(f, ",l")?;
         }
@@ -307,6 +330,54 @@ pub fn ego(rotation: Tensor<3>, translation: Tensor<2>, pos1: Tensor<3>, target:
     norm_last(transform_points(rotation, translation, pos1) - target).mean()
 }
 
+/// L_ego of the Doppler cue without rotation (see [`doppler_cue`]): `‖t̂ − t_d‖` per sample,
+/// `t_d = −R̂ · ½Δt (v₁ + R̂ᵀ v₂)` with the network's rotation `R̂` detached; weighted by
+/// `weight` (`[B]`, 1 = the sample's cue holds) when given.
+pub fn ego_translation(
+    rotation: Tensor<3>,
+    translation: Tensor<2>,
+    target: &EgoTranslationTarget,
+    weight: Option<Tensor<2>>,
+) -> Tensor<1> {
+    let [b, _, _] = rotation.dims();
+    let r = rotation.detach(); // [B, 3, 3], R̂ = rotation of radar2_from_radar1
+    let v2_in_1 = r
+        .clone()
+        .swap_dims(1, 2)
+        .matmul(target.velocity2.clone().reshape([b, 3, 1]))
+        .reshape([b, 3]);
+    let travelled = (target.velocity1.clone() + v2_in_1) * target.dt.clone() * 0.5; // [B, 3], frame 1
+    let t_d = r.matmul(travelled.reshape([b, 3, 1])).reshape([b, 3]).neg(); // [B, 3]
+    let error = norm_last(translation - t_d); // [B, 1]
+    match weight {
+        Some(w) => masked_mean(error, w),
+        None => error.mean(),
+    }
+}
+
+/// [`ego`] over the points whose `weight` (`[B, N]`) is 1: samples whose cue failed are left
+/// out.
+pub fn ego_weighted(
+    rotation: Tensor<3>,
+    translation: Tensor<2>,
+    pos1: Tensor<3>,
+    target: Tensor<3>,
+    weight: Tensor<2>,
+) -> Tensor<1> {
+    let [b, n, _] = pos1.dims();
+    let error = norm_last(transform_points(rotation, translation, pos1) - target).reshape([b, n]);
+    masked_mean(error, weight)
+}
+
+/// [`segmentation`] over the points whose `weight` (`[B, N]`) is 1.
+pub fn segmentation_weighted(logit: Tensor<2>, static_label: Tensor<2>, weight: Tensor<2>) -> Tensor<1> {
+    let is_static = static_label * weight.clone();
+    let moving = weight - is_static.clone();
+    let nll_static = log_sigmoid(logit.clone()).clamp_min(-100.0).neg();
+    let nll_moving = log_sigmoid(logit.neg()).clamp_min(-100.0).neg();
+    (masked_mean(nll_moving, moving) + masked_mean(nll_static, is_static)) * 0.5
+}
+
 /// Class-balanced BCE L_seg (SPEC §3.3) on static logits `[B, N]` against the pseudo static
 /// label `[B, N]` (1 = static). Logs are clamped at −100 like PyTorch's BCELoss; an empty class
 /// contributes 0.
@@ -374,15 +445,36 @@ pub fn total_loss(
     );
     let l_rd = radial(out.flow.clone(), targets.unit1.clone(), targets.radial_target.clone());
     let mut total = l_sc.clone() * weights.chamfer + l_ss.clone() * weights.smooth + l_rd.clone() * weights.radial;
-    let ego_term = targets
-        .ego_target
-        .as_ref()
-        .map(|t| ego(out.rotation.clone(), out.translation.clone(), pos1.clone(), t.clone()));
+    // One weight per sample for the translation-only term: the first column of `cue_weight`.
+    let sample_weight = targets.cue_weight.as_ref().map(|w| {
+        let [b, _] = w.dims();
+        w.clone().slice([0..b, 0..1])
+    });
+    let ego_term = match (&targets.ego_target, &targets.ego_translation) {
+        (_, Some(t)) => Some(ego_translation(
+            out.rotation.clone(),
+            out.translation.clone(),
+            t,
+            sample_weight,
+        )),
+        (Some(t), None) => Some(match &targets.cue_weight {
+            Some(w) => ego_weighted(
+                out.rotation.clone(),
+                out.translation.clone(),
+                pos1.clone(),
+                t.clone(),
+                w.clone(),
+            ),
+            None => ego(out.rotation.clone(), out.translation.clone(), pos1.clone(), t.clone()),
+        }),
+        (None, None) => None,
+    };
     if let Some(t) = &ego_term {
         total = total + t.clone() * weights.ego;
     }
-    let seg_term = match (&out.static_logit, &targets.static_label) {
-        (Some(logit), Some(label)) => Some(segmentation(logit.clone(), label.clone())),
+    let seg_term = match (&out.static_logit, &targets.static_label, &targets.cue_weight) {
+        (Some(logit), Some(label), Some(w)) => Some(segmentation_weighted(logit.clone(), label.clone(), w.clone())),
+        (Some(logit), Some(label), None) => Some(segmentation(logit.clone(), label.clone())),
         _ => None,
     };
     if let Some(t) = &seg_term {

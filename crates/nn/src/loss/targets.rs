@@ -5,10 +5,11 @@
 use burn::prelude::*;
 use cmflow_geometry::{Transform3, Vec3};
 use cmflow_samples::Sample;
-use cmflow_supervision::{Compat, MotionLabelParams, motion_labels};
+use cmflow_supervision::{Compat, MotionLabelParams, doppler_velocity_static, fuse_with_lidar, motion_labels};
 use serde::{Deserialize, Serialize};
 
 use super::Supervision;
+use super::doppler_cue::DopplerCue;
 use super::self_supervised::neighbors_without_self;
 use crate::batch::{tensor2, tensor3, unit, xyz};
 use crate::error::NnError;
@@ -98,6 +99,17 @@ pub struct OpticalTargets {
     pub cam_t: Tensor<1>,
 }
 
+/// L_ego's target when the Doppler cue supervises the translation alone (see
+/// [`super::doppler_cue`]): each sample's two fitted velocities and its interval.
+#[derive(Clone, Debug)]
+pub struct EgoTranslationTarget {
+    /// `[B, 3]` frame-1 and frame-2 sensor velocities, each in its own radar frame
+    pub velocity1: Tensor<2>,
+    pub velocity2: Tensor<2>,
+    /// `[B, 1]` Δt
+    pub dt: Tensor<2>,
+}
+
 /// Everything the losses need besides the network output.
 #[derive(Clone, Debug)]
 pub struct LossTargets {
@@ -110,8 +122,13 @@ pub struct LossTargets {
     /// `[B, N, 3]` line of sight, `[B, N]` v_r·Δt
     pub unit1: Tensor<3>,
     pub radial_target: Tensor<2>,
-    /// `[B, N, 3]` T·p (odometer)
+    /// `[B, N, 3]` T·p (odometer, or the Doppler cue's T)
     pub ego_target: Option<Tensor<3>>,
+    /// The Doppler cue without rotation: L_ego on the translation (then `ego_target` is None)
+    pub ego_translation: Option<EgoTranslationTarget>,
+    /// `[B, N]` 1 where the ego cue holds for the sample, 0 where its Doppler fit failed (L_ego
+    /// and L_seg leave it out); None when every sample has its cue
+    pub cue_weight: Option<Tensor<2>>,
     /// `[B, N]` pseudo static label S̄ (1 = static): S^v, fused with S^l when LiDAR is used
     pub static_label: Option<Tensor<2>>,
     /// `[B, N]` S^l (1 = moving) and `[B, N, 3]` box flow
@@ -184,11 +201,13 @@ fn vec3(p: &[f32; 5]) -> Vec3 {
 }
 
 /// Builds the loss targets of a batch of resampled samples (all pc1 of length N, pc2 of M).
-/// `opt` holds each sample's optical-flow cue where the store has one.
+/// `opt` holds each sample's optical-flow cue where the store has one; `doppler` each sample's
+/// Doppler cue (used only by supervision `d`; may be empty otherwise).
 #[allow(clippy::too_many_arguments)]
 pub fn build_targets(
     samples: &[Sample],
     opt: &[Option<OptInfo>],
+    doppler: &[Option<DopplerCue>],
     supervision: Supervision,
     compat: Compat,
     camera: &CameraModel,
@@ -209,6 +228,9 @@ pub fn build_targets(
     let mut rays = Vec::with_capacity(b);
     let mut opt_w = Vec::with_capacity(b);
     let mut any_opt = false;
+    let mut cue_w = Vec::with_capacity(b);
+    let mut velocities = (Vec::with_capacity(b), Vec::with_capacity(b), Vec::with_capacity(b));
+    let mut translation_only = false;
     for (s_i, s) in samples.iter().enumerate() {
         let p1 = xyz(&s.pc1);
         let p2 = xyz(&s.pc2);
@@ -225,13 +247,35 @@ pub fn build_targets(
         };
         units.push(p1.iter().map(|&p| unit(p)).collect::<Vec<_>>());
         radial.push(s.pc1.iter().map(|p| p[4] * dt).collect::<Vec<_>>());
-        if !supervision.odometer && !supervision.ground_truth {
+        if !supervision.has_ego_cue() && !supervision.ground_truth {
             continue;
         }
-        let t_vals: Vec<f64> = s.radar2_from_radar1.iter().map(|&v| v as f64).collect();
-        let t = Transform3::from_row_major(&t_vals)
-            .map_err(|e| NnError::Batch(format!("{}: bad radar2_from_radar1: {e}", s.info.id)))?;
         let pts: Vec<Vec3> = s.pc1.iter().map(vec3).collect();
+        let cue = if supervision.doppler {
+            doppler.get(s_i).and_then(Option::as_ref)
+        } else {
+            None
+        };
+        let t = match cue {
+            Some(c) => c.transform,
+            None if supervision.doppler => Transform3::identity(),
+            None => {
+                let t_vals: Vec<f64> = s.radar2_from_radar1.iter().map(|&v| v as f64).collect();
+                Transform3::from_row_major(&t_vals)
+                    .map_err(|e| NnError::Batch(format!("{}: bad radar2_from_radar1: {e}", s.info.id)))?
+            }
+        };
+        let cue_holds = !supervision.doppler || cue.is_some();
+        cue_w.push(vec![f32::from(cue_holds); n]);
+        if supervision.doppler {
+            let (v1, v2, dt) = cue.map_or((Vec3::zeros(), Vec3::zeros(), s.info.dt), |c| {
+                (c.velocity1, c.velocity2, c.dt)
+            });
+            velocities.0.extend([v1.x, v1.y, v1.z].map(|v| v as f32));
+            velocities.1.extend([v2.x, v2.y, v2.z].map(|v| v as f32));
+            velocities.2.push(dt as f32);
+            translation_only |= cue.is_some_and(|c| c.translation_only);
+        }
         ego_t.push(
             pts.iter()
                 .map(|p| {
@@ -265,7 +309,15 @@ pub fn build_targets(
         } else {
             (Vec::new(), Vec::new())
         };
-        let labels = motion_labels(&pts, &v_r, &t, s.info.dt.max(1e-6), &fg, &bf, params);
+        let labels = match cue {
+            Some(c) => {
+                let radial = doppler_velocity_static(&pts, &v_r, &c.velocity1, params.radial_velocity_threshold);
+                fuse_with_lidar(radial, &pts, &t, &fg, &bf, params)
+            }
+            // A failed Doppler fit: all static, and the sample's L_ego and L_seg weigh 0.
+            None if supervision.doppler => fuse_with_lidar(vec![true; n], &pts, &t, &[], &[], params),
+            None => motion_labels(&pts, &v_r, &t, s.info.dt.max(1e-6), &fg, &bf, params),
+        };
         let label = if supervision.lidar {
             &labels.fused_static
         } else {
@@ -323,8 +375,14 @@ pub fn build_targets(
         }
         None
     };
-    let odo = supervision.odometer || supervision.ground_truth;
+    let odo = supervision.has_ego_cue() || supervision.ground_truth;
     let flow_targets = supervision.lidar || supervision.ground_truth;
+    let ego_translation = translation_only.then(|| EgoTranslationTarget {
+        velocity1: Tensor::from_data(TensorData::new(velocities.0, [b, 3]), device),
+        velocity2: Tensor::from_data(TensorData::new(velocities.1, [b, 3]), device),
+        dt: Tensor::from_data(TensorData::new(velocities.2, [b, 1]), device),
+    });
+    let some_cue_failed = cue_w.iter().any(|w| w.first() == Some(&0.0));
     Ok(LossTargets {
         chamfer_mask1: tensor2(&m1s, device),
         chamfer_mask2: tensor2(&m2s, device),
@@ -332,7 +390,9 @@ pub fn build_targets(
         smooth_weights: Tensor::from_data(TensorData::new(sw, [b * n, SMOOTH_K]), device),
         unit1: tensor3(&units, device),
         radial_target: tensor2(&radial, device),
-        ego_target: odo.then(|| tensor3(&ego_t, device)),
+        ego_target: (odo && ego_translation.is_none()).then(|| tensor3(&ego_t, device)),
+        ego_translation,
+        cue_weight: some_cue_failed.then(|| tensor2(&cue_w, device)),
         static_label: odo.then(|| tensor2(&stat, device)),
         lidar_moving: flow_targets.then(|| tensor2(&lmov, device)),
         fg_flow: flow_targets.then(|| tensor3(&ffl, device)),

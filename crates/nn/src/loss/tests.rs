@@ -160,6 +160,17 @@ fn supervision_switch_parses_the_ablation_rows() {
     }
     assert!("l".parse::<Supervision>().is_err());
     assert!("o,x".parse::<Supervision>().is_err());
+    for (s, l, c) in [("d", false, false), ("d,l", true, false), ("d,l,c", true, true)] {
+        let sup: Supervision = s.parse().unwrap();
+        assert_eq!((sup.odometer, sup.doppler, sup.lidar, sup.camera), (false, true, l, c));
+        assert!(sup.has_ego_cue() && !sup.is_self_supervised());
+        assert_eq!(sup.to_string(), s);
+        let json = serde_json::to_string(&sup).unwrap();
+        assert_eq!(serde_json::from_str::<Supervision>(&json).unwrap(), sup);
+    }
+    // The odometer's configs do not mention the Doppler: earlier config.json files compare equal.
+    assert!(!serde_json::to_string(&Supervision::ALL).unwrap().contains("doppler"));
+    assert!("o,d".parse::<Supervision>().is_err());
     for (s, set) in [
         ("jgwtf", SelfSupervisedLosses::Jgwtf),
         ("pointpwc", SelfSupervisedLosses::Pointpwc),

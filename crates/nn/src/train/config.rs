@@ -5,7 +5,7 @@ use cmflow_supervision::Compat;
 use serde::{Deserialize, Serialize};
 
 use crate::error::NnError;
-use crate::loss::{CameraModel, LossWeights, Supervision};
+use crate::loss::{CameraModel, DopplerCueConfig, LossWeights, Supervision};
 use crate::model::{ModelConfig, ModelKind, SizePreset};
 
 /// Which device trains.
@@ -63,6 +63,10 @@ pub struct TrainConfig {
     /// Train the unfactorised (direct) formulation (same function; for comparisons).
     pub direct: bool,
     pub device: DeviceChoice,
+    /// How supervision `d` (the radar's Doppler ego motion) supervises the ego motion; unused
+    /// by the other supervisions. Not written when default, so earlier configs compare equal.
+    #[serde(skip_serializing_if = "DopplerCueConfig::is_default")]
+    pub doppler: DopplerCueConfig,
 }
 
 impl Default for TrainConfig {
@@ -88,6 +92,7 @@ impl Default for TrainConfig {
             camera: None,
             direct: false,
             device: DeviceChoice::Cpu,
+            doppler: DopplerCueConfig::default(),
         }
     }
 }

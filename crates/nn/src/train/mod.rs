@@ -33,8 +33,8 @@ use cmflow_supervision::{Compat, MotionLabelParams};
 use crate::batch::pair_input;
 use crate::error::NnError;
 use crate::loss::{
-    CameraModel, LossTargets, LossTerms, LossValues, LossWeights, OptInfo, SelfSupervisedLosses, build_targets,
-    self_supervised, total_loss,
+    CameraModel, DopplerCue, LossTargets, LossTerms, LossValues, LossWeights, OptInfo, SelfSupervisedLosses,
+    build_targets, doppler_cues, self_supervised, total_loss,
 };
 pub use crate::metrics::ValidationMetrics;
 use crate::model::{ForwardOptions, ModelConfig, ModelKind, Network, Output, PairInput};
@@ -113,7 +113,7 @@ pub fn train_with_options(
     progress: &(dyn Fn(TrainProgress) + Sync),
 ) -> Result<TrainReport, NnError> {
     cfg.validate()?;
-    let cfg = &cfg.resolved(store);
+    let cfg = &with_doppler_mounting(cfg.resolved(store), store)?;
     crate::tune_allocator();
     std::fs::create_dir_all(out).map_err(|source| NnError::Io {
         path: out.to_owned(),
@@ -128,6 +128,11 @@ pub fn train_with_options(
         return Err(NnError::EmptySplit("train".into()));
     }
     let val_pool = validation_pool(cfg, &store)?;
+    let doppler = if cfg.supervision.doppler {
+        doppler_cues(&train_set, &cfg.doppler)
+    } else {
+        Vec::new()
+    };
     tracing::info!(
         train = train_set.len(),
         val = val_pool.len(),
@@ -150,6 +155,7 @@ pub fn train_with_options(
         camera: cfg.camera_for(store.root()),
         model: &mcfg,
         train_set: &train_set,
+        doppler: &doppler,
         params: MotionLabelParams::default(),
         loss_weights: cfg.supervision.effective_weights(&cfg.loss_weights),
         device: &ad,
@@ -257,11 +263,25 @@ pub fn train_with_options(
     })
 }
 
+/// Supervision `d` with the yaw-rate rotation and no mounting given: the mounting calibrated
+/// once on the store's train split (its recorded ego motion; logged), so that `config.json`
+/// records the two numbers the run used.
+fn with_doppler_mounting(mut cfg: TrainConfig, store: &Path) -> Result<TrainConfig, NnError> {
+    if cfg.supervision.doppler && cfg.doppler.ego_config().needs_calibration() {
+        let calibration = crate::scoring::calibrate_doppler_on_store(store)
+            .map_err(|e| NnError::Config(format!("supervision d: calibrating the radar's mounting: {e}")))?;
+        cfg.doppler.yaw = Some(calibration.model);
+    }
+    Ok(cfg)
+}
+
 /// What every training epoch of a run shares.
 struct EpochContext<'a> {
     cfg: &'a TrainConfig,
     model: &'a ModelConfig,
     train_set: &'a [Sample],
+    /// Supervision `d`: each train sample's Doppler cue (empty otherwise).
+    doppler: &'a [Option<DopplerCue>],
     /// L_opt's camera ([`TrainConfig::camera_for`]).
     camera: CameraModel,
     params: MotionLabelParams,
@@ -304,9 +324,11 @@ fn train_epoch(
             let dts: Vec<f32> = samples.iter().map(|s| interval(s, cfg.compat)).collect();
             let x = pair_input(&r1, &r2, &dts, &ctx.model.neighbor_spec(), ctx.device)?;
             let opts: Vec<Option<OptInfo>> = samples.iter().map(opt_info).collect();
+            let cues: Vec<Option<DopplerCue>> = frame.iter().map(|&i| ctx.doppler.get(i).cloned().flatten()).collect();
             let targets = build_targets(
                 &samples,
                 &opts,
+                &cues,
                 cfg.supervision,
                 cfg.compat,
                 &ctx.camera,
