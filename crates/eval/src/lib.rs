@@ -40,6 +40,8 @@ pub use prediction::rigid_flow_f32;
 pub use report::{markdown_table, parse_markdown_table, write_json, write_per_frame_csv};
 pub use resolution::{LIDAR_RES, RADAR_RES, Resolution, cartesian_resolution, resolution_ratio};
 pub use segmentation::{Confusion, SegMetrics, seg_metrics};
-pub use stats::{SeedStats, Verdict, paired_difference, t_quantile_975, verdict};
+pub use stats::{
+    SeedStats, Verdict, paired_difference, seeds_for_half_width, t_quantile_975, verdict, verdict_with_margin,
+};
 pub use summary::{Summary, SummaryCounts};
 pub use trajectory::{ClipTrajectory, clip_trajectories, trajectory_table};

@@ -69,7 +69,11 @@ pub enum Verdict {
     Reproduced,
     /// The interval excludes zero the other way.
     Contradicted,
-    /// The interval contains zero, or there are too few pairs for one.
+    /// The interval contains zero and lies wholly within ±δ of it: evidence that the effect is
+    /// smaller than δ, not a lack of evidence.
+    Absent,
+    /// None of these: the interval contains zero and reaches beyond ±δ, or there are too few
+    /// pairs for one.
     Inconclusive,
 }
 
@@ -78,6 +82,7 @@ impl std::fmt::Display for Verdict {
         f.write_str(match self {
             Self::Reproduced => "reproduced",
             Self::Contradicted => "contradicted",
+            Self::Absent => "absent",
             Self::Inconclusive => "inconclusive",
         })
     }
@@ -106,9 +111,60 @@ pub fn verdict(diff: &SeedStats, expect_lower: bool) -> Verdict {
     }
 }
 
+/// [`verdict`] with an equivalence margin `delta` (> 0, the metric's units): an interval that
+/// contains zero but lies wholly within `[−δ, δ]` is [`Verdict::Absent`].
+pub fn verdict_with_margin(diff: &SeedStats, expect_lower: bool, delta: f64) -> Verdict {
+    match (verdict(diff, expect_lower), diff.ci95) {
+        (Verdict::Inconclusive, Some((lo, hi))) if delta > 0.0 && lo >= -delta && hi <= delta => Verdict::Absent,
+        (v, _) => v,
+    }
+}
+
+/// The fewest seeds `n ≥ 2` whose 95 % interval half-width `t₀.₉₇₅(n−1) · sd / √n` is at most
+/// `half_width`, for paired differences with standard deviation `sd`; `None` beyond
+/// `max_seeds` (or for a non-positive width). The power calculation of a study plan.
+pub fn seeds_for_half_width(sd: f64, half_width: f64, max_seeds: usize) -> Option<usize> {
+    if !(sd.is_finite() && half_width.is_finite() && half_width > 0.0 && sd >= 0.0) {
+        return None;
+    }
+    (2..=max_seeds).find(|&n| t_quantile_975(n - 1).is_some_and(|t| t * sd / (n as f64).sqrt() <= half_width))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn four_verdicts_from_hand_computed_intervals() {
+        // Differences −1, 0, 1, 2 (lower is better): mean 0.5, sd √(5/3), half width 2.0543:
+        // [−1.5543, 2.5543].
+        let d = SeedStats::of(&[-1.0, 0.0, 1.0, 2.0]).unwrap();
+        let (lo, hi) = d.ci95.unwrap();
+        assert!((lo + 1.5543).abs() < 1e-4 && (hi - 2.5543).abs() < 1e-4);
+        assert_eq!(verdict_with_margin(&d, true, 3.0), Verdict::Absent);
+        assert_eq!(verdict_with_margin(&d, true, 2.5), Verdict::Inconclusive);
+        // −2, −3, −4, −5: mean −3.5, the same half width: [−5.5543, −1.4457].
+        let better = SeedStats::of(&[-2.0, -3.0, -4.0, -5.0]).unwrap();
+        assert_eq!(verdict_with_margin(&better, true, 10.0), Verdict::Reproduced);
+        assert_eq!(verdict_with_margin(&better, false, 10.0), Verdict::Contradicted);
+        // One seed has no interval: never absent.
+        assert_eq!(
+            verdict_with_margin(&SeedStats::of(&[0.0]).unwrap(), true, 1.0),
+            Verdict::Inconclusive
+        );
+    }
+
+    #[test]
+    fn seeds_from_the_half_width() {
+        // sd 1, width 1: n = 7 gives 2.4469 / √7 = 0.925 ≤ 1; n = 6 gives 2.5706 / √6 = 1.049.
+        assert_eq!(seeds_for_half_width(1.0, 1.0, 100), Some(7));
+        // The first study's headline: paired sd 0.0116 m and a 5 % margin of 0.18 m: 0.009 m.
+        // n = 9: 2.3060 · 0.0116 / 3 = 0.00892.
+        assert_eq!(seeds_for_half_width(0.0116, 0.009, 100), Some(9));
+        assert_eq!(seeds_for_half_width(1.0, 0.01, 100), None);
+        assert_eq!(seeds_for_half_width(1.0, 0.0, 100), None);
+        assert_eq!(seeds_for_half_width(0.0, 0.1, 100), Some(2));
+    }
 
     #[test]
     fn hand_computed_interval() {

@@ -137,3 +137,39 @@ fn resumed_run_reaches_the_same_weights() {
     .unwrap_err();
     assert!(err.to_string().contains("train_state.json"), "{err}");
 }
+
+/// With `patience`, a run stops once validation RNE has not improved for that many epochs, and
+/// a run interrupted and resumed stops at the same epoch with the same best.
+#[test]
+fn a_run_with_patience_stops_where_its_resumed_twin_does() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = make_store(dir.path());
+    let cfg = TrainConfig {
+        size: SizePreset::Small,
+        supervision: "o".parse::<Supervision>().unwrap(),
+        epochs: 8,
+        patience: Some(1),
+        batch_size: 4,
+        val_batch_size: 4,
+        points: 48,
+        lr: 2e-2,
+        ..TrainConfig::default()
+    };
+    let straight = train(&cfg, &store, &dir.path().join("straight"), &|_| {}).unwrap();
+    let (n, best) = (straight.epochs.len(), straight.best_epoch.unwrap());
+    if n < cfg.epochs {
+        assert_eq!(n, best + 2, "stopped {n} epochs in with the best at {best}");
+    }
+    assert!(straight.epochs.iter().skip(best + 1).all(|e| !e.best));
+    let split = dir.path().join("split");
+    let first = TrainConfig {
+        epochs: 2,
+        ..cfg.clone()
+    };
+    train(&first, &store, &split, &|_| {}).unwrap();
+    let resumed = train_with_options(&cfg, &store, &split, &TrainOptions { resume: true }, &|_| {}).unwrap();
+    assert_eq!(
+        (resumed.epochs.len(), resumed.best_epoch, resumed.best_val_rne),
+        (n, straight.best_epoch, straight.best_val_rne)
+    );
+}

@@ -10,17 +10,22 @@
 //! reference = "raflow"
 //! metric = "EPE [m]"             # a column of report.md
 //! split = "test"                 # default test
+//! delta_relative = 0.05          # the equivalence margin δ as a share of the reference's
+//!                                # mean (default 0.05), or
+//! # delta = 0.01                 # δ in the metric's units
 //! ```
 //!
 //! A verdict is **reproduced** when the 95 % interval of the paired per-seed difference
 //! (candidate − reference) excludes zero in the better direction, **contradicted** when it
-//! excludes zero the other way, **inconclusive** otherwise; a finding whose configs have no
-//! results yet says so.
+//! excludes zero the other way, **absent** when it contains zero and lies wholly within ±δ
+//! (the effect, if any, is smaller than δ), **inconclusive** otherwise; a finding whose
+//! configs have no results yet says so. Each finding also gets its power calculation: the
+//! seeds that would give a 95 % half-width ≤ δ at the paired standard deviation observed.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use cmflow_eval::{Verdict, paired_difference, verdict};
+use cmflow_eval::{Verdict, paired_difference, seeds_for_half_width, verdict_with_margin};
 use cmflow_vod::Split;
 use serde::{Deserialize, Serialize};
 
@@ -47,6 +52,25 @@ pub struct FindingSpec {
     pub reference: String,
     pub metric: String,
     pub split: Option<String>,
+    /// The equivalence margin δ in the metric's units ...
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delta: Option<f64>,
+    /// ... or as a share of the reference's mean (default [`DEFAULT_DELTA_RELATIVE`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub delta_relative: Option<f64>,
+}
+
+/// δ when a finding gives none: 5 % of the reference's mean.
+pub const DEFAULT_DELTA_RELATIVE: f64 = 0.05;
+/// The power calculation looks no further than this many seeds.
+pub const MAX_SEEDS: usize = 100;
+
+impl FindingSpec {
+    /// δ for a reference mean of `reference_mean`.
+    pub fn delta_for(&self, reference_mean: f64) -> f64 {
+        self.delta
+            .unwrap_or_else(|| self.delta_relative.unwrap_or(DEFAULT_DELTA_RELATIVE) * reference_mean.abs())
+    }
 }
 
 /// A checked finding.
@@ -65,7 +89,12 @@ pub struct Outcome {
     pub difference: Option<cmflow_eval::SeedStats>,
     /// Mean of the reference (for the relative change).
     pub reference_mean: Option<f64>,
+    /// The equivalence margin δ (metric units).
+    pub delta: Option<f64>,
     pub verdict: Option<Verdict>,
+    /// Seeds for a 95 % half-width ≤ δ at the observed paired sd (`None`: no sd yet, or more
+    /// than [`MAX_SEEDS`]).
+    pub seeds_needed: Option<usize>,
 }
 
 /// Reads a findings file and checks it against `plan`: every config must be one of the plan's
@@ -116,11 +145,23 @@ pub fn outcome(finding: &Finding, rows: &[ResultRow]) -> Outcome {
     let paired = pairs(&cand, &base, finding.metric);
     let difference = paired_difference(&paired);
     let reference_mean = (!paired.is_empty()).then(|| paired.iter().map(|p| p.2).sum::<f64>() / paired.len() as f64);
+    let delta = reference_mean.map(|m| finding.spec.delta_for(m));
+    let verdict = difference
+        .as_ref()
+        .zip(delta)
+        .map(|(d, delta)| verdict_with_margin(d, finding.metric.lower_is_better, delta));
+    let seeds_needed = difference
+        .as_ref()
+        .and_then(|d| d.sd)
+        .zip(delta)
+        .and_then(|(sd, delta)| seeds_for_half_width(sd, delta, MAX_SEEDS));
     Outcome {
         pairs: paired.len(),
-        verdict: difference.as_ref().map(|d| verdict(d, finding.metric.lower_is_better)),
+        verdict,
         difference,
         reference_mean,
+        delta,
+        seeds_needed,
     }
 }
 
@@ -138,13 +179,16 @@ fn write_findings(md: &mut String, findings: &[Finding], rows: &[ResultRow]) -> 
         md,
         "Each claim as candidate − reference on one metric, paired per seed: mean ± sd [95 % \
          interval] and the change relative to the reference's mean. Reproduced = the interval \
-         excludes zero in the paper's direction; contradicted = it excludes zero the other way.\n"
+         excludes zero in the paper's direction; contradicted = it excludes zero the other way; \
+         absent = it contains zero and lies within ±δ (the effect is smaller than δ); inconclusive \
+         = none of these. Seeds for ±δ: the seeds a 95 % half-width ≤ δ needs at the paired sd \
+         observed (the power calculation for the next study).\n"
     )?;
     writeln!(
         md,
-        "| claim | paper | candidate − reference | metric (split) | pairs | difference | relative | verdict |"
+        "| claim | paper | candidate − reference | metric (split) | pairs | difference | relative | δ | verdict | seeds for ±δ |"
     )?;
-    writeln!(md, "| --- | --- | --- | --- | ---: | --- | ---: | --- |")?;
+    writeln!(md, "| --- | --- | --- | --- | ---: | --- | ---: | ---: | --- | ---: |")?;
     for f in findings {
         let o = outcome(f, rows);
         let (difference, relative, verdict) = match &o.difference {
@@ -157,13 +201,60 @@ fn write_findings(md: &mut String, findings: &[Finding], rows: &[ResultRow]) -> 
             ),
             None => ("–".into(), "–".into(), "not run yet".into()),
         };
+        let delta = o
+            .delta
+            .map_or("–".into(), |d| format!("{d:.prec$}", prec = f.metric.decimals));
+        let seeds = match (&o.difference, o.seeds_needed) {
+            (_, Some(n)) => n.to_string(),
+            (Some(d), None) if d.sd.is_some() => format!("> {MAX_SEEDS}"),
+            _ => "–".into(),
+        };
         writeln!(
             md,
-            "| {} | {} | {} − {} | {} ({}) | {} | {difference} | {relative} | {verdict} |",
+            "| {} | {} | {} − {} | {} ({}) | {} | {difference} | {relative} | {delta} | {verdict} | {seeds} |",
             f.spec.claim, f.spec.paper, f.spec.candidate, f.spec.reference, f.spec.metric, f.split, o.pairs
         )?;
     }
     writeln!(md)
+}
+
+/// The power calculation of every finding as a table: seeds paired so far, the paired sd,
+/// δ, the current 95 % half-width, and the seeds a half-width ≤ δ needs at that sd.
+pub fn render_power(findings: &[Finding], rows: &[ResultRow]) -> String {
+    let mut md = String::from(
+        "| claim | candidate − reference | metric | pairs | paired sd | δ | half-width now | seeds for ±δ |\n\
+         | --- | --- | --- | ---: | ---: | ---: | ---: | ---: |\n",
+    );
+    for f in findings {
+        let o = outcome(f, rows);
+        let d = f.metric.decimals + 1;
+        let sd = o.difference.as_ref().and_then(|x| x.sd);
+        let half = o
+            .difference
+            .as_ref()
+            .and_then(|x| x.ci95)
+            .map(|(lo, hi)| (hi - lo) / 2.0);
+        let num = |v: Option<f64>| v.map_or("–".into(), |v| format!("{v:.d$}"));
+        let seeds = match (sd, o.seeds_needed) {
+            (_, Some(n)) => n.to_string(),
+            (Some(_), None) => format!("> {MAX_SEEDS}"),
+            (None, None) => "–".into(),
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {} − {} | {} ({}) | {} | {} | {} | {} | {seeds} |",
+            f.spec.claim,
+            f.spec.candidate,
+            f.spec.reference,
+            f.spec.metric,
+            f.split,
+            o.pairs,
+            num(sd),
+            num(o.delta),
+            num(half)
+        );
+    }
+    md
 }
 
 #[cfg(test)]

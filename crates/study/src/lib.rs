@@ -9,10 +9,13 @@ pub mod runner;
 
 use std::path::PathBuf;
 
-pub use findings::{Finding, FindingsFile, Outcome, outcome, read_findings, render_findings};
+pub use findings::{Finding, FindingsFile, Outcome, outcome, read_findings, render_findings, render_power};
 pub use plan::{Plan, PlanFile, Recipe, StudyConfig};
 pub use report::{render_study_report, write_study_report};
-pub use runner::{RESULTS_FILE, ResultRow, StudyOptions, StudyProgress, read_results, run_dir, run_study};
+pub use runner::{
+    RESULTS_FILE, ResultRow, StudyOptions, StudyProgress, read_results, read_results_file, run_dir, run_id, run_ids,
+    run_study,
+};
 
 /// Why a study could not run.
 #[derive(Debug, thiserror::Error)]

@@ -16,7 +16,8 @@
 //! ego = "network"                # network | doppler: whose ego motion a model's flow uses at test time
 //! doppler_rotation = "yaw-rate"  # yaw-rate | none: the Doppler ego motion's rotation (method doppler,
 //!                                # ego doppler and supervision d)
-//! epochs = 16
+//! epochs = 16                    # the most epochs
+//! patience = 4                   # optional: stop when val RNE has not improved for 4 epochs
 //! train_fraction = 1.0           # optional
 //! compat = "fixed"               # optional
 //! seeds = [1, 2, 3, 4, 5]        # optional: overrides the plan's seeds
@@ -62,6 +63,8 @@ pub struct ConfigSpec {
     pub size: Option<String>,
     pub supervision: Option<String>,
     pub epochs: Option<usize>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub patience: Option<usize>,
     pub batch_size: Option<usize>,
     pub lr: Option<f64>,
     pub train_fraction: Option<f64>,
@@ -224,6 +227,7 @@ fn resolve_rescore(c: &ConfigSpec, parent: &str, earlier: &[StudyConfig]) -> Res
     let own_training = c.size.is_some()
         || c.supervision.is_some()
         || c.epochs.is_some()
+        || c.patience.is_some()
         || c.batch_size.is_some()
         || c.lr.is_some()
         || c.train_fraction.is_some()
@@ -270,6 +274,7 @@ fn resolve_config(c: &ConfigSpec, plan_seeds: &[u64], earlier: &[StudyConfig]) -
                 supervision,
                 size: c.size.as_deref().map_or(Ok(SizePreset::Small), str::parse)?,
                 epochs: c.epochs.unwrap_or(16),
+                patience: c.patience,
                 batch_size: c.batch_size.unwrap_or(defaults.batch_size),
                 lr: c.lr.unwrap_or(defaults.lr),
                 train_fraction: c.train_fraction,

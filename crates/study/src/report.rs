@@ -178,7 +178,7 @@ fn write_report(md: &mut String, plan: &Plan, rows: &[ResultRow]) -> std::fmt::R
             write_paired(md, plan, rows, split, reference)?;
         }
     }
-    write_convergence(md, rows)
+    write_convergence(md, plan, rows)
 }
 
 fn write_paired(md: &mut String, plan: &Plan, rows: &[ResultRow], split: Split, reference: &str) -> std::fmt::Result {
@@ -219,22 +219,70 @@ fn verdict_word(v: cmflow_eval::Verdict) -> &'static str {
     match v {
         cmflow_eval::Verdict::Reproduced => "**better**",
         cmflow_eval::Verdict::Contradicted => "**worse**",
-        cmflow_eval::Verdict::Inconclusive => "(no difference shown)",
+        cmflow_eval::Verdict::Absent | cmflow_eval::Verdict::Inconclusive => "(no difference shown)",
     }
 }
 
-/// Runs whose best validation epoch is the last one may not have converged: said, not hidden.
-fn write_convergence(md: &mut String, rows: &[ResultRow]) -> std::fmt::Result {
-    let mut seen = std::collections::BTreeSet::new();
-    let unconverged: Vec<String> = rows
-        .iter()
-        .filter(|r| seen.insert((r.config.clone(), r.seed)))
-        .filter_map(|r| match (r.best_epoch, r.epochs) {
-            (Some(best), Some(n)) if best + 1 == n => Some(format!("{} (seed {})", r.config, r.seed)),
-            _ => None,
-        })
-        .collect();
+/// Each learned config's best-epoch distribution, and the runs that may not have converged:
+/// those that trained every epoch allowed with the best at the last one (said, not hidden),
+/// and those that hit the maximum without the stopping rule firing.
+fn write_convergence(md: &mut String, plan: &Plan, rows: &[ResultRow]) -> std::fmt::Result {
     writeln!(md, "## Convergence\n")?;
+    writeln!(
+        md,
+        "Per learned config: the epoch of the best validation RNE over its runs (min / median / max), \
+         the epochs trained, and the runs that trained the maximum (the stopping rule did not fire).\n"
+    )?;
+    writeln!(
+        md,
+        "| config | runs | best epoch min / median / max | epochs trained | hit the maximum |"
+    )?;
+    writeln!(md, "| --- | ---: | --- | --- | --- |")?;
+    let mut unconverged = Vec::new();
+    for c in &plan.configs {
+        let Some(train) = c.recipe.train_config() else { continue };
+        let mut seen = std::collections::BTreeSet::new();
+        let runs: Vec<&ResultRow> = rows
+            .iter()
+            .filter(|r| r.config == c.name && seen.insert(r.seed))
+            .collect();
+        let mut best: Vec<usize> = runs.iter().filter_map(|r| r.best_epoch).collect();
+        best.sort_unstable();
+        let mut trained: Vec<usize> = runs.iter().filter_map(|r| r.epochs).collect();
+        trained.sort_unstable();
+        let at_max: Vec<String> = runs
+            .iter()
+            .filter(|r| r.epochs == Some(train.epochs))
+            .map(|r| format!("seed {}", r.seed))
+            .collect();
+        unconverged.extend(
+            runs.iter()
+                .filter(|r| matches!((r.best_epoch, r.epochs), (Some(b), Some(n)) if b + 1 == n))
+                .map(|r| format!("{} (seed {})", r.config, r.seed)),
+        );
+        let spread = |v: &[usize]| match (v.first(), v.get(v.len() / 2), v.last()) {
+            (Some(lo), Some(mid), Some(hi)) => format!("{lo} / {mid} / {hi}"),
+            _ => "–".into(),
+        };
+        let trained = match (trained.first(), trained.last()) {
+            (Some(lo), Some(hi)) if lo == hi => format!("{lo} of {}", train.epochs),
+            (Some(lo), Some(hi)) => format!("{lo}–{hi} of {}", train.epochs),
+            _ => "–".into(),
+        };
+        let at_max = if at_max.is_empty() {
+            "none".to_owned()
+        } else {
+            at_max.join(", ")
+        };
+        writeln!(
+            md,
+            "| {} | {} | {} | {trained} | {at_max} |",
+            c.name,
+            runs.len(),
+            spread(&best)
+        )?;
+    }
+    writeln!(md)?;
     if unconverged.is_empty() {
         writeln!(
             md,

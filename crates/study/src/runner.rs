@@ -9,6 +9,7 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
+
 use std::time::Instant;
 
 use cmflow_eval::{Summary, TrajectoryMetrics};
@@ -68,22 +69,110 @@ pub struct StudyOptions {
     pub max_runs: Option<usize>,
     /// Runs trained at the same time (0 and 1: one after another).
     pub jobs: usize,
+    /// Only this run ([`run_id`], `CONFIG/seed-N`): one task of a cluster's job array.
+    pub only: Option<String>,
+    /// A results file kept beside the code (committed as rows arrive): its rows count as done,
+    /// and every new row is merged into it as well as into the study folder's.
+    pub committed: Option<PathBuf>,
+}
+
+/// The id of a run, as `--list` prints it and `--only` takes it.
+pub fn run_id(config: &str, seed: u64) -> String {
+    format!("{config}/seed-{seed}")
+}
+
+/// Every run id of the plan, in plan order.
+pub fn run_ids(plan: &Plan) -> Vec<String> {
+    plan.runs().iter().map(|(c, s)| run_id(&c.name, *s)).collect()
 }
 
 /// File names inside a study folder.
 pub const RESULTS_FILE: &str = "results.jsonl";
 const PLAN_COPY: &str = "plan.json";
 
-/// The result rows a study folder holds so far (none when it has no `results.jsonl`).
-pub fn read_results(out: &Path) -> Result<Vec<ResultRow>, StudyError> {
-    let path = out.join(RESULTS_FILE);
+/// The rows of one results file (none when it does not exist).
+pub fn read_results_file(path: &Path) -> Result<Vec<ResultRow>, StudyError> {
     if !path.is_file() {
         return Ok(Vec::new());
     }
-    cmflow_nn::train::checkpoint::read_jsonl(&path).map_err(|e| StudyError::Results {
-        path: path.clone(),
+    cmflow_nn::train::checkpoint::read_jsonl(path).map_err(|e| StudyError::Results {
+        path: path.to_owned(),
         message: e.to_string(),
     })
+}
+
+/// Rows of `more` whose (config, seed, split) `rows` lacks, appended: no row twice.
+fn merge_missing(rows: &mut Vec<ResultRow>, more: Vec<ResultRow>) {
+    for row in more {
+        if !has_row(rows, &row.config, row.seed, row.split) {
+            rows.push(row);
+        }
+    }
+}
+
+/// The result rows a study folder holds so far: `results.jsonl`, then the rows it lacks from
+/// any `results-*.jsonl` beside it (other machines' results files, copied in by name), in
+/// file-name order; none when there are none.
+pub fn read_results(out: &Path) -> Result<Vec<ResultRow>, StudyError> {
+    let mut rows = read_results_file(&out.join(RESULTS_FILE))?;
+    let mut parts: Vec<PathBuf> = match std::fs::read_dir(out) {
+        Ok(entries) => entries
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                p.file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with("results-") && n.ends_with(".jsonl"))
+            })
+            .collect(),
+        Err(_) => Vec::new(),
+    };
+    parts.sort();
+    for part in parts {
+        merge_missing(&mut rows, read_results_file(&part)?);
+    }
+    Ok(rows)
+}
+
+/// Merges `new` rows into the results file at `path` under an exclusive lock on a `.lock`
+/// file beside it: re-reads the file, replaces the rows of the same runs, keeps every other
+/// process's rows, sorts in plan order and writes atomically. Two processes (or two jobs) that
+/// finish at once therefore lose and duplicate no row. Returns the merged rows.
+fn merge_into(
+    path: &Path,
+    new: &[ResultRow],
+    runs: &[(&StudyConfig, u64)],
+    splits: &[Split],
+) -> Result<Vec<ResultRow>, StudyError> {
+    let _lock = exclusive_lock(&lock_path(path))?;
+    let mut rows = read_results_file(path)?;
+    rows.retain(|r| !new.iter().any(|n| n.config == r.config && n.seed == r.seed));
+    rows.extend(new.iter().cloned());
+    sort_in_plan_order(&mut rows, runs, splits);
+    let written = cmflow_nn::train::checkpoint::write_jsonl(path, &rows).map_err(|e| StudyError::Results {
+        path: path.to_owned(),
+        message: e.to_string(),
+    });
+    // Unlocked when `_lock` drops, after the rename.
+    written.map(|()| rows)
+}
+
+/// The lock file of a results file: hidden, beside it (`.results.jsonl.lock`).
+fn lock_path(results: &Path) -> PathBuf {
+    let name = results.file_name().and_then(|n| n.to_str()).unwrap_or(RESULTS_FILE);
+    results.with_file_name(format!(".{name}.lock"))
+}
+
+/// An exclusive lock on the file `path` (created if needed), held until the returned file
+/// drops: what keeps processes sharing one study folder from writing over each other.
+fn exclusive_lock(path: &Path) -> Result<std::fs::File, StudyError> {
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(path)
+        .map_err(|e| StudyError::io(path, e))?;
+    file.lock().map_err(|e| StudyError::io(path, e))?;
+    Ok(file)
 }
 
 /// Runs (or completes) the study of `plan` in `out` and returns every result row.
@@ -96,11 +185,39 @@ pub fn run_study(
     std::fs::create_dir_all(out).map_err(|e| StudyError::io(out, e))?;
     check_same_plan(plan, out)?;
     let results_path = out.join(RESULTS_FILE);
-    let rows = read_results(out)?;
-    let splits = load_splits(&plan.store, &plan.splits)?;
     let runs = plan.runs();
+    if let Some(only) = &options.only
+        && !run_ids(plan).contains(only)
+    {
+        return Err(StudyError::Results {
+            path: results_path,
+            message: format!("--only {only:?} is not a run of the plan (`--list` prints them)"),
+        });
+    }
+    // Rows committed beside the code count as done: a new machine does not train them again.
+    let committed = match &options.committed {
+        Some(path) => read_results_file(path)?,
+        None => Vec::new(),
+    };
+    let mut rows = read_results(out)?;
+    let missing: Vec<ResultRow> = committed
+        .into_iter()
+        .filter(|r| !has_row(&rows, &r.config, r.seed, r.split))
+        .collect();
+    if !missing.is_empty() {
+        rows = merge_into(&results_path, &missing, &[], &plan.splits)?;
+        sort_in_plan_order(&mut rows, &runs, &plan.splits);
+    }
+    let splits = load_splits(&plan.store, &plan.splits)?;
     let mut pending = Vec::new();
     for (index, (config, seed)) in runs.iter().enumerate() {
+        if options
+            .only
+            .as_ref()
+            .is_some_and(|only| *only != run_id(&config.name, *seed))
+        {
+            continue;
+        }
         if plan
             .splits
             .iter()
@@ -116,7 +233,7 @@ pub fn run_study(
     }
     pending.truncate(options.max_runs.unwrap_or(usize::MAX));
     let started = Instant::now();
-    let state = Mutex::new((rows, 0usize));
+    let done = AtomicUsize::new(0);
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
     let locks = RunLocks::default();
@@ -126,31 +243,23 @@ pub fn run_study(
                 return Ok(());
             };
             let (config, seed) = &runs[index];
-            let done = state.lock().map_or(0, |s| s.1);
-            let left = pending.len() - done;
+            let finished = done.load(Ordering::Relaxed);
+            let left = pending.len() - finished;
             progress(StudyProgress::RunStart {
                 index,
                 total: runs.len(),
                 config: &config.name,
                 seed: *seed,
-                eta_seconds: (done > 0).then(|| started.elapsed().as_secs_f64() / done as f64 * left as f64),
+                eta_seconds: (finished > 0).then(|| started.elapsed().as_secs_f64() / finished as f64 * left as f64),
             });
             let new = run_one(plan, (config, *seed), &splits, out, &locks, progress).inspect_err(|_| {
                 failed.store(true, Ordering::Relaxed);
             })?;
-            let mut guard = state.lock().map_err(|_| StudyError::Results {
-                path: results_path.clone(),
-                message: "a run panicked while holding the results".into(),
-            })?;
-            let (rows, done) = &mut *guard;
-            rows.retain(|r| !(r.config == config.name && r.seed == *seed));
-            rows.extend(new);
-            sort_in_plan_order(rows, &runs, &plan.splits);
-            cmflow_nn::train::checkpoint::write_jsonl(&results_path, rows).map_err(|e| StudyError::Results {
-                path: results_path.clone(),
-                message: e.to_string(),
-            })?;
-            *done += 1;
+            merge_into(&results_path, &new, &runs, &plan.splits)?;
+            if let Some(path) = &options.committed {
+                merge_into(path, &new, &runs, &plan.splits)?;
+            }
+            done.fetch_add(1, Ordering::Relaxed);
         }
         Ok(())
     };
@@ -162,10 +271,8 @@ pub fn run_study(
             .map(|h| h.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
             .collect::<Result<Vec<()>, StudyError>>()
     })?;
-    let (rows, _) = state.into_inner().map_err(|_| StudyError::Results {
-        path: results_path.clone(),
-        message: "a run panicked while holding the results".into(),
-    })?;
+    let mut rows = read_results(out)?;
+    sort_in_plan_order(&mut rows, &runs, &plan.splits);
     Ok(rows)
 }
 
@@ -189,7 +296,9 @@ fn has_row(rows: &[ResultRow], config: &str, seed: u64, split: Split) -> bool {
 }
 
 /// A study folder belongs to one plan: rerunning it with another plan would mix results.
+/// Checked (and the copy written) under the folder's lock, as processes may start together.
 fn check_same_plan(plan: &Plan, out: &Path) -> Result<(), StudyError> {
+    let _lock = exclusive_lock(&lock_path(&out.join(RESULTS_FILE)))?;
     let path = out.join(PLAN_COPY);
     let text = serde_json::to_string_pretty(&plan.file).map_err(|e| StudyError::Results {
         path: path.clone(),

@@ -87,6 +87,7 @@ fn an_interrupted_study_ends_with_the_numbers_of_an_uninterrupted_one() {
         &StudyOptions {
             max_runs: Some(1),
             jobs: 1,
+            ..StudyOptions::default()
         },
         &|_| {},
     )
@@ -124,8 +125,8 @@ fn an_interrupted_study_ends_with_the_numbers_of_an_uninterrupted_one() {
 
     // Two runs at a time: the same rows, in the same order.
     let parallel = StudyOptions {
-        max_runs: None,
         jobs: 2,
+        ..StudyOptions::default()
     };
     let side_by_side = run_study(&plan, &dir.path().join("parallel"), &parallel, &|_| {}).unwrap();
     assert_eq!(numbers(&side_by_side), numbers(&whole));
@@ -180,6 +181,8 @@ fn an_interrupted_study_ends_with_the_numbers_of_an_uninterrupted_one() {
         // mean −0.105, se 0.005: [−0.1685, −0.0415]
         ([-0.10, -0.11], cmflow_eval::Verdict::Reproduced),
         ([0.10, 0.11], cmflow_eval::Verdict::Contradicted),
+        // mean 0, se 0.0001: [−0.0013, 0.0013], within the default δ = 5 % of 0.5 = 0.025
+        ([0.0001, -0.0001], cmflow_eval::Verdict::Absent),
     ] {
         let o = cmflow_study::outcome(&findings[0], &with_epe(diffs));
         assert_eq!((o.pairs, o.verdict), (2, Some(verdict)), "{diffs:?}");
@@ -188,6 +191,10 @@ fn an_interrupted_study_ends_with_the_numbers_of_an_uninterrupted_one() {
         let half = 12.706 * (diffs[0] - diffs[1]).abs() / 2.0;
         assert!((d.mean - (diffs[0] + diffs[1]) / 2.0).abs() < 1e-12);
         assert!((hi - lo - 2.0 * half).abs() < 1e-3, "{lo} {hi}");
+        assert!((o.delta.unwrap() - 0.025).abs() < 1e-12);
+        // The power calculation: seeds for a half-width ≤ δ at the paired sd seen.
+        let sd = d.sd.unwrap();
+        assert_eq!(o.seeds_needed, cmflow_eval::seeds_for_half_width(sd, 0.025, 100));
     }
     // A finding naming a config the plan lacks, or an unknown metric, is refused.
     for (candidate, metric, needle) in [
@@ -248,8 +255,8 @@ method = "doppler"
     let plan = Plan::resolve(toml::from_str::<PlanFile>(&text).unwrap(), Path::new(".")).unwrap();
     let out = dir.path().join("study");
     let options = StudyOptions {
-        max_runs: None,
         jobs: 2,
+        ..StudyOptions::default()
     };
     let rows = run_study(&plan, &out, &options, &|_| {}).unwrap();
     let names: Vec<&str> = rows.iter().map(|r| r.config.as_str()).collect();
@@ -274,4 +281,61 @@ method = "doppler"
         let err = Plan::resolve(toml::from_str::<PlanFile>(&text).unwrap(), Path::new(".")).unwrap_err();
         assert!(err.contains("rescore"), "{err}");
     }
+}
+
+/// Two `--only` runs of one plan at the same time into one folder lose and duplicate no row;
+/// with `--committed`, a fresh folder (a new machine) trains nothing that is committed.
+#[test]
+fn concurrent_only_runs_merge_and_committed_rows_are_not_retrained() {
+    let dir = tempfile::tempdir().unwrap();
+    let store = make_store(dir.path());
+    let plan = smoke_plan(&store);
+    let ids = cmflow_study::run_ids(&plan);
+    assert_eq!(
+        ids,
+        [
+            "cmflow/seed-1",
+            "cmflow/seed-2",
+            "raflow/seed-1",
+            "raflow/seed-2",
+            "icp/seed-0"
+        ]
+    );
+    let out = dir.path().join("shared-folder");
+    let committed = dir.path().join("committed").join("results.jsonl");
+    std::fs::create_dir_all(committed.parent().unwrap()).unwrap();
+    let only = |id: &str| StudyOptions {
+        only: Some(id.into()),
+        committed: Some(committed.clone()),
+        ..StudyOptions::default()
+    };
+    std::thread::scope(|scope| {
+        let a = scope.spawn(|| run_study(&plan, &out, &only("cmflow/seed-1"), &|_| {}));
+        let b = scope.spawn(|| run_study(&plan, &out, &only("icp/seed-0"), &|_| {}));
+        a.join().unwrap().unwrap();
+        b.join().unwrap().unwrap();
+    });
+    let rows = cmflow_study::read_results(&out).unwrap();
+    let keys: Vec<(String, u64, Split)> = rows.iter().map(|r| (r.config.clone(), r.seed, r.split)).collect();
+    assert_eq!(
+        keys,
+        [
+            ("cmflow".into(), 1, Split::Val),
+            ("cmflow".into(), 1, Split::Test),
+            ("icp".into(), 0, Split::Val),
+            ("icp".into(), 0, Split::Test),
+        ]
+    );
+    assert_eq!(cmflow_study::read_results_file(&committed).unwrap(), rows);
+    // An unknown id is refused by name.
+    let err = run_study(&plan, &out, &only("cmflow/seed-9"), &|_| {}).unwrap_err();
+    assert!(err.to_string().contains("cmflow/seed-9"), "{err}");
+    // A new machine: an empty folder and the committed rows. Nothing committed is trained.
+    let fresh = dir.path().join("new-machine");
+    let again = run_study(&plan, &fresh, &only("cmflow/seed-1"), &|_| {}).unwrap();
+    assert_eq!(numbers(&again), numbers(&rows));
+    assert!(!fresh.join("runs").exists(), "a committed run was trained again");
+    // Rows of another machine copied in as results-NAME.jsonl are merged, not duplicated.
+    std::fs::copy(&committed, fresh.join("results-other.jsonl")).unwrap();
+    assert_eq!(cmflow_study::read_results(&fresh).unwrap().len(), rows.len());
 }

@@ -27,13 +27,32 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     jobs: usize,
     /// Pre-registered findings (TOML, e.g. `studies/paper-findings.toml`): the report ends with
-    /// a verdict per finding (reproduced, contradicted, inconclusive) from the paired intervals.
+    /// a verdict per finding (reproduced, contradicted, absent, inconclusive) from the paired
+    /// intervals, and each finding's power calculation (seeds for a half-width ≤ δ).
     #[arg(long)]
     findings: Option<PathBuf>,
     /// Write `report.md` from the results so far without running anything (safe while the
-    /// same study runs in another process: both write the report atomically).
+    /// same study runs in another process: both write the report atomically). Rows of other
+    /// machines, copied into the folder as `results-NAME.jsonl`, are merged in.
     #[arg(long)]
     report_only: bool,
+    /// Print the plan's run ids (`CONFIG/seed-N`), one per line, with `done` or `pending`,
+    /// and run nothing: the task list of a cluster's job array.
+    #[arg(long)]
+    list: bool,
+    /// Run only this run id (from `--list`). Several processes with different ids may share
+    /// one `--out`: each merges its rows into `results.jsonl` under a file lock.
+    #[arg(long)]
+    only: Option<String>,
+    /// A results file kept beside the code (e.g. `docs/study-v2/results.jsonl`, committed as
+    /// rows arrive): its rows count as done, so a new machine trains only what is missing,
+    /// and every new row is merged into it too.
+    #[arg(long)]
+    committed: Option<PathBuf>,
+    /// Print each finding's power calculation (paired sd so far, δ, seeds for a 95 %
+    /// half-width ≤ δ) from the results so far, and run nothing. Needs `--findings`.
+    #[arg(long, requires = "findings")]
+    power: bool,
 }
 
 fn minutes(seconds: f64) -> String {
@@ -53,6 +72,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(path) => read_findings(path, &plan)?,
         None => Vec::new(),
     };
+    if args.list {
+        let rows = cmflow_study::read_results(&args.out)?;
+        for (config, seed) in plan.runs() {
+            let done = plan.splits.iter().all(|split| {
+                rows.iter()
+                    .any(|r| r.config == config.name && r.seed == seed && r.split == *split)
+            });
+            println!(
+                "{} {}",
+                cmflow_study::run_id(&config.name, seed),
+                if done { "done" } else { "pending" }
+            );
+        }
+        return Ok(());
+    }
+    if args.power {
+        let mut rows = cmflow_study::read_results(&args.out)?;
+        if let Some(path) = &args.committed {
+            rows.extend(cmflow_study::read_results_file(path)?);
+        }
+        print!("{}", cmflow_study::render_power(&findings, &rows));
+        return Ok(());
+    }
     if args.report_only {
         let rows = cmflow_study::read_results(&args.out)?;
         write_study_report(&plan, &rows, &findings, &args.out)?;
@@ -99,6 +141,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let options = StudyOptions {
         max_runs: None,
         jobs: args.jobs,
+        only: args.only.clone(),
+        committed: args.committed.clone(),
     };
     let rows = run_study(&plan, &args.out, &options, &on_progress);
     crate::logging::clear_progress();

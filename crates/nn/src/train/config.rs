@@ -36,7 +36,13 @@ pub struct TrainConfig {
     pub size: SizePreset,
     pub supervision: Supervision,
     pub compat: Compat,
+    /// The most epochs; with `patience`, training may stop earlier.
     pub epochs: usize,
+    /// Stop when validation RNE has not improved for this many epochs (the learning-rate
+    /// schedule is unchanged); `None`: train all `epochs`. Not written when unset, so earlier
+    /// configs compare equal.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub patience: Option<usize>,
     pub batch_size: usize,
     pub val_batch_size: usize,
     /// Points per cloud after resampling (train and validation).
@@ -77,6 +83,7 @@ impl Default for TrainConfig {
             supervision: Supervision::ALL,
             compat: Compat::Fixed,
             epochs: 60,
+            patience: None,
             batch_size: 16,
             val_batch_size: 8,
             points: 256,

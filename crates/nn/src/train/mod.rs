@@ -192,6 +192,13 @@ pub fn train_with_options(
     }
 
     for epoch in first_epoch..cfg.epochs {
+        if let Some(best_epoch) = converged(cfg.patience, best.map(|b| b.0), epoch) {
+            tracing::info!(
+                "stopping before epoch {epoch}: validation RNE has not improved for {} epochs (best: epoch {best_epoch})",
+                epoch - 1 - best_epoch
+            );
+            break;
+        }
         let t0 = Instant::now();
         if official_eval_mode_batch_norm(cfg) {
             net = net.map(&mut BatchNormTraining(epoch == 0));
@@ -273,6 +280,15 @@ fn with_doppler_mounting(mut cfg: TrainConfig, store: &Path) -> Result<TrainConf
         cfg.doppler.yaw = Some(calibration.model);
     }
     Ok(cfg)
+}
+
+/// The stopping rule: with `patience` P, training stops before `epoch` when the best
+/// validation epoch is more than P epochs back (epochs best + 1 … best + P did not improve).
+/// Returns the best epoch when it stops. Checked at the top of every epoch, so a resumed run
+/// stops where the uninterrupted one did.
+pub fn converged(patience: Option<usize>, best_epoch: Option<usize>, epoch: usize) -> Option<usize> {
+    let (p, b) = (patience?, best_epoch?);
+    (epoch > b + p).then_some(b)
 }
 
 /// What every training epoch of a run shares.
@@ -425,6 +441,19 @@ mod tests {
         let cloud = |k: f32| (0..40).map(|i| [i as f32 + k, 0.0, 0.0, 1.0, 0.0]).collect();
         let info = SampleInfo::new(clip, frame1, frame1 + 1, 0.1);
         Sample::new(info, cloud(0.0), cloud(0.5), [0.0; 16])
+    }
+
+    #[test]
+    fn the_stopping_rule_waits_patience_epochs_after_the_best() {
+        // Best at epoch 3, patience 2: epochs 4 and 5 run without improving, 6 does not.
+        assert_eq!(converged(Some(2), Some(3), 4), None);
+        assert_eq!(converged(Some(2), Some(3), 5), None);
+        assert_eq!(converged(Some(2), Some(3), 6), Some(3));
+        // Without patience, or before any validation, training goes on.
+        assert_eq!(converged(None, Some(0), 50), None);
+        assert_eq!(converged(Some(1), None, 9), None);
+        // Patience 0: stop right after an epoch that did not improve.
+        assert_eq!(converged(Some(0), Some(3), 4), Some(3));
     }
 
     #[test]
