@@ -268,6 +268,7 @@ mod tests {
             ("paper.toml", "paper-findings.toml", 18),
             ("paper-fig6.toml", "paper-fig6-findings.toml", 4),
             ("baselines.toml", "baselines-findings.toml", 4),
+            ("paper-v2.toml", "paper-v2-findings.toml", 23),
         ] {
             let plan = Plan::read(&dir.join(plan)).unwrap();
             let read = read_findings(&dir.join(findings), &plan).unwrap_or_else(|e| panic!("{findings}: {e}"));
@@ -293,6 +294,28 @@ mod tests {
         let paper = specs("paper-findings.toml");
         let fig6 = specs("paper-fig6-findings.toml");
         assert_eq!(fig6[..], paper[paper.len() - fig6.len()..]);
+    }
+
+    /// Study v2 judges v1's 18 claims again (the same configs and metrics; only δ is new),
+    /// then five of its own.
+    #[test]
+    fn the_v2_findings_repeat_the_v1_claims() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
+        let specs = |plan: &str, findings: &str| {
+            let plan = Plan::read(&dir.join(plan)).unwrap();
+            read_findings(&dir.join(findings), &plan)
+                .unwrap()
+                .into_iter()
+                .map(|f| (f.spec.claim, f.spec.candidate, f.spec.reference, f.spec.metric))
+                .collect::<Vec<_>>()
+        };
+        let v1 = specs("paper.toml", "paper-findings.toml");
+        let v2 = specs("paper-v2.toml", "paper-v2-findings.toml");
+        assert_eq!(v2[..v1.len()], v1[..]);
+        let v2_plan = Plan::read(&dir.join("paper-v2.toml")).unwrap();
+        for c in v2_plan.configs.iter().filter_map(|c| c.recipe.train_config()) {
+            assert_eq!((c.epochs, c.patience), (40, Some(4)));
+        }
     }
 
     #[test]

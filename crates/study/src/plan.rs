@@ -313,7 +313,13 @@ mod tests {
     #[test]
     fn the_shipped_plans_parse() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../studies");
-        for name in ["smoke.toml", "paper.toml", "paper-fig6.toml", "baselines.toml"] {
+        for name in [
+            "smoke.toml",
+            "paper.toml",
+            "paper-fig6.toml",
+            "baselines.toml",
+            "paper-v2.toml",
+        ] {
             let plan = Plan::read(&dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert!(!plan.runs().is_empty(), "{name}");
         }

@@ -5,10 +5,8 @@
 //! uninterrupted one (CPU). Runs are independent and each is deterministic, so running two
 //! at once (one training keeps about 1.2 of 2 cores busy) changes no number.
 
-use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::{Arc, Mutex};
 
 use std::time::Instant;
 
@@ -236,7 +234,6 @@ pub fn run_study(
     let done = AtomicUsize::new(0);
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
-    let locks = RunLocks::default();
     let worker = || -> Result<(), StudyError> {
         while !failed.load(Ordering::Relaxed) {
             let Some(&index) = pending.get(next.fetch_add(1, Ordering::Relaxed)) else {
@@ -252,7 +249,7 @@ pub fn run_study(
                 seed: *seed,
                 eta_seconds: (finished > 0).then(|| started.elapsed().as_secs_f64() / finished as f64 * left as f64),
             });
-            let new = run_one(plan, (config, *seed), &splits, out, &locks, progress).inspect_err(|_| {
+            let new = run_one(plan, (config, *seed), &splits, out, progress).inspect_err(|_| {
                 failed.store(true, Ordering::Relaxed);
             })?;
             merge_into(&results_path, &new, &runs, &plan.splits)?;
@@ -339,20 +336,11 @@ pub fn run_dir(out: &Path, config: &str, seed: u64) -> PathBuf {
     out.join("runs").join(config).join(format!("seed-{seed}"))
 }
 
-/// One lock per run folder that several configs share (see [`StudyConfig::trains_as`]).
-type RunLocks = Mutex<HashMap<PathBuf, Arc<Mutex<()>>>>;
-
-fn run_lock(locks: &RunLocks, run: &Path) -> Arc<Mutex<()>> {
-    let mut map = locks.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-    map.entry(run.to_owned()).or_default().clone()
-}
-
 fn run_one(
     plan: &Plan,
     (config, seed): (&StudyConfig, u64),
     splits: &[(Split, Vec<Sample>)],
     out: &Path,
-    locks: &RunLocks,
     progress: &(dyn Fn(StudyProgress) + Sync),
 ) -> Result<Vec<ResultRow>, StudyError> {
     let (method, best_epoch, epochs, train_seconds) = match &config.recipe {
@@ -364,12 +352,9 @@ fn run_one(
             };
             let run = run_dir(out, &config.trains_as, seed);
             // A re-scoring config and its trained config share the run folder: one trains it
-            // while the other waits, then finds it finished.
-            let lock = run_lock(locks, &run);
-            let _training = lock.lock().map_err(|_| StudyError::Train {
-                run: run.clone(),
-                message: "a run panicked while training this folder".into(),
-            })?;
+            // while the other waits (another job or another process), then finds it finished.
+            std::fs::create_dir_all(&run).map_err(|e| StudyError::io(&run, e))?;
+            let _training = exclusive_lock(&run.join(".training.lock"))?;
             let on_train = |event| {
                 progress(StudyProgress::Training {
                     config: &config.name,

@@ -1,6 +1,7 @@
 //! `cmflow study`: runs a plan of configs × seeds (see `studies/`), resumably, and writes
 //! `results.jsonl`, `report.md` and bar charts into `--out`.
 
+use std::io::Write as _;
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -72,26 +73,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(path) => read_findings(path, &plan)?,
         None => Vec::new(),
     };
+    let rows_so_far = || -> anyhow::Result<Vec<cmflow_study::ResultRow>> {
+        let mut rows = cmflow_study::read_results(&args.out)?;
+        if let Some(path) = &args.committed {
+            rows.extend(cmflow_study::read_results_file(path)?);
+        }
+        Ok(rows)
+    };
     if args.list {
-        let rows = cmflow_study::read_results(&args.out)?;
+        let rows = rows_so_far()?;
+        let mut out = std::io::stdout().lock();
         for (config, seed) in plan.runs() {
             let done = plan.splits.iter().all(|split| {
                 rows.iter()
                     .any(|r| r.config == config.name && r.seed == seed && r.split == *split)
             });
-            println!(
+            let line = format!(
                 "{} {}",
                 cmflow_study::run_id(&config.name, seed),
                 if done { "done" } else { "pending" }
             );
+            // A closed pipe (`| head`) ends the listing quietly.
+            if writeln!(out, "{line}").is_err() {
+                break;
+            }
         }
         return Ok(());
     }
     if args.power {
-        let mut rows = cmflow_study::read_results(&args.out)?;
-        if let Some(path) = &args.committed {
-            rows.extend(cmflow_study::read_results_file(path)?);
-        }
+        let rows = rows_so_far()?;
         print!("{}", cmflow_study::render_power(&findings, &rows));
         return Ok(());
     }
