@@ -355,6 +355,50 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     let trajectory = std::fs::read_to_string(inferred_dir.join("trajectory.csv")).unwrap();
     assert_eq!(trajectory.lines().count(), pairs + 2, "header + one pose per frame");
     assert_eq!(std::fs::read_dir(inferred_dir.join("pairs")).unwrap().count(), pairs);
+    // The same with the radar's Doppler ego motion: the rotation by registration needs no
+    // mounting; the yaw-rate rotation without one is refused, saying what to give.
+    let best = model.join("best.safetensors");
+    let infer_doppler = |out: &std::path::Path, extra: &[&str]| {
+        let mut args = vec![
+            "infer",
+            "--checkpoint",
+            best.to_str().unwrap(),
+            "--root",
+            radar_only.to_str().unwrap(),
+            "--clip",
+            clip,
+            "--out",
+            out.to_str().unwrap(),
+            "--ego",
+            "doppler",
+        ];
+        args.extend_from_slice(extra);
+        cmflow(&args)
+    };
+    let doppler_dir = dir.path().join("infer-doppler");
+    let with_doppler = infer_doppler(&doppler_dir, &["--doppler-rotation", "registration"]);
+    assert!(
+        with_doppler.status.success(),
+        "{}",
+        String::from_utf8_lossy(&with_doppler.stderr)
+    );
+    let doppler_lines = std::fs::read_to_string(doppler_dir.join("predictions.jsonl")).unwrap();
+    assert_eq!(doppler_lines.lines().count(), pairs);
+    let transforms = |text: &str| -> Vec<serde_json::Value> {
+        text.lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["radar2_from_radar1"].clone())
+            .collect()
+    };
+    assert_ne!(transforms(&doppler_lines), transforms(&lines), "another ego motion");
+    let refused = infer_doppler(&dir.path().join("infer-refused"), &[]);
+    assert!(!refused.status.success());
+    assert!(
+        String::from_utf8_lossy(&refused.stderr).contains("--mounting"),
+        "{}",
+        String::from_utf8_lossy(&refused.stderr)
+    );
+    let mounted = infer_doppler(&dir.path().join("infer-mounted"), &["--mounting", "2.5"]);
+    assert!(mounted.status.success(), "{}", String::from_utf8_lossy(&mounted.stderr));
 
     // The store trains with every cue (odometer, LiDAR, camera).
     let run_dir = dir.path().join("run");

@@ -171,11 +171,20 @@ impl Method {
 
     /// Fills in the radar's mounting where the method's Doppler rotation needs it, calibrated
     /// on `store`'s train split; a method without Doppler is returned as it is.
-    pub fn calibrated_on(mut self, store: &Path) -> Result<Self, ScoreError> {
+    pub fn calibrated_on(self, store: &Path) -> Result<Self, ScoreError> {
+        self.calibrated_with(|| calibrate_doppler_on_store(store).map(|c| c.model))
+    }
+
+    /// [`Self::calibrated_on`] with the mounting from `mounting`, called only when it is
+    /// needed (a study calibrates once for all its runs).
+    pub fn calibrated_with(
+        mut self,
+        mounting: impl FnOnce() -> Result<cmflow_geometry::YawRateModel, ScoreError>,
+    ) -> Result<Self, ScoreError> {
         if let Some(config) = self.doppler_mut()
             && config.needs_calibration()
         {
-            config.yaw = Some(calibrate_doppler_on_store(store)?.model);
+            config.yaw = Some(mounting()?);
         }
         Ok(self)
     }

@@ -92,20 +92,17 @@ fn main() {
         "{} {split} pairs; errors against the simulator's true ego motion:",
         doppler_t.len()
     );
-    println!(
-        "  Doppler ego motion: translation mean {:.4} / median {:.4} m, rotation mean {:.4} / median {:.4}°",
-        mean(&doppler_t),
-        median(doppler_t.clone()),
-        mean(&doppler_r),
-        median(doppler_r.clone())
-    );
-    println!(
-        "  recorded odometry:  translation mean {:.4} / median {:.4} m, rotation mean {:.4} / median {:.4}°",
-        mean(&odometry_t),
-        median(odometry_t.clone()),
-        mean(&odometry_r),
-        median(odometry_r.clone())
-    );
+    let summary = |label: &str, t: &[f64], r: &[f64]| {
+        println!(
+            "  {label:<19} translation mean {:.4} / median {:.4} m, rotation mean {:.4} / median {:.4}°",
+            mean(t),
+            median(t.to_vec()),
+            mean(r),
+            median(r.to_vec())
+        );
+    };
+    summary("Doppler ego motion:", &doppler_t, &doppler_r);
+    summary("recorded odometry:", &odometry_t, &odometry_r);
     println!(
         "  Doppler against the recorded odometry (what eval's RTE sees): translation mean {:.4} m",
         mean(&vs_recorded)

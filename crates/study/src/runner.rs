@@ -11,6 +11,7 @@ use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::time::Instant;
 
 use cmflow_eval::{Summary, TrajectoryMetrics};
+use cmflow_nn::loss::doppler_cue::YawRateModel;
 use cmflow_nn::scoring::{Method, score};
 use cmflow_nn::train::{TrainProgress, train_or_resume};
 use cmflow_samples::{Sample, SampleStore};
@@ -234,6 +235,7 @@ pub fn run_study(
     let done = AtomicUsize::new(0);
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
+    let mounting = MountingCache::default();
     let worker = || -> Result<(), StudyError> {
         while !failed.load(Ordering::Relaxed) {
             let Some(&index) = pending.get(next.fetch_add(1, Ordering::Relaxed)) else {
@@ -249,7 +251,7 @@ pub fn run_study(
                 seed: *seed,
                 eta_seconds: (finished > 0).then(|| started.elapsed().as_secs_f64() / finished as f64 * left as f64),
             });
-            let new = run_one(plan, (config, *seed), &splits, out, progress).inspect_err(|_| {
+            let new = run_one(plan, (config, *seed), &splits, out, &mounting, progress).inspect_err(|_| {
                 failed.store(true, Ordering::Relaxed);
             })?;
             merge_into(&results_path, &new, &runs, &plan.splits)?;
@@ -336,11 +338,15 @@ pub fn run_dir(out: &Path, config: &str, seed: u64) -> PathBuf {
     out.join("runs").join(config).join(format!("seed-{seed}"))
 }
 
+/// The radar's mounting for the Doppler rotation, calibrated once per study when a run needs it.
+type MountingCache = std::sync::Mutex<Option<YawRateModel>>;
+
 fn run_one(
     plan: &Plan,
     (config, seed): (&StudyConfig, u64),
     splits: &[(Split, Vec<Sample>)],
     out: &Path,
+    mounting: &MountingCache,
     progress: &(dyn Fn(StudyProgress) + Sync),
 ) -> Result<Vec<ResultRow>, StudyError> {
     let (method, best_epoch, epochs, train_seconds) = match &config.recipe {
@@ -378,11 +384,24 @@ fn run_one(
             )
         }
     };
-    let method = method.calibrated_on(&plan.store).map_err(|e| StudyError::Score {
-        config: config.name.clone(),
-        seed,
-        message: e.to_string(),
-    })?;
+    let method = method
+        .calibrated_with(|| {
+            // One calibration on the store's train split for every run of the study.
+            let mut cached = mounting.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            match *cached {
+                Some(model) => Ok(model),
+                None => {
+                    let model = cmflow_nn::scoring::calibrate_doppler_on_store(&plan.store)?.model;
+                    *cached = Some(model);
+                    Ok(model)
+                }
+            }
+        })
+        .map_err(|e| StudyError::Score {
+            config: config.name.clone(),
+            seed,
+            message: e.to_string(),
+        })?;
     let mut rows = Vec::new();
     for (split, samples) in splits {
         let t1 = Instant::now();

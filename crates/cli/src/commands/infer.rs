@@ -40,6 +40,94 @@ pub struct Args {
     /// Keep points with z in this range, metres (SPEC §1.2).
     #[arg(long, num_args = 2, value_names = ["MIN", "MAX"], default_values_t = [-3.0f64, 3.0])]
     z_range: Vec<f64>,
+    /// Whose ego motion the output uses: the network's, or the radar's Doppler on the points
+    /// the network calls static (docs/doppler.md).
+    #[arg(long, value_enum, default_value_t = super::eval::EgoSource::Network)]
+    ego: super::eval::EgoSource,
+    /// With `--ego doppler`: where the rotation comes from (yaw-rate needs the radar's
+    /// mounting: `--mounting`, or the one a cue-d run calibrated, from its config.json).
+    #[arg(long, value_enum, default_value_t = super::baseline::RotationArg::YawRate)]
+    doppler_rotation: super::baseline::RotationArg,
+    /// The radar's mounting for the yaw-rate rotation: its forward offset from the rear axle in
+    /// metres, and optionally its lateral-per-forward misalignment (`2.5` or `2.5,-0.006`).
+    #[arg(long, value_parser = parse_mounting)]
+    mounting: Option<cmflow_geometry::YawRateModel>,
+}
+
+fn parse_mounting(s: &str) -> Result<cmflow_geometry::YawRateModel, String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let number = |t: &str| t.parse::<f64>().map_err(|e| format!("{t:?}: {e}"));
+    let (forward, lateral) = match parts.as_slice() {
+        [f] => (number(f)?, 0.0),
+        [f, l] => (number(f)?, number(l)?),
+        _ => return Err(format!("{s:?}: expected FORWARD_M or FORWARD_M,LATERAL_PER_FORWARD")),
+    };
+    if !(forward.is_finite() && forward.abs() >= 0.1 && lateral.is_finite()) {
+        return Err(format!(
+            "{s:?}: the forward offset must be finite and at least 0.1 m from zero"
+        ));
+    }
+    Ok(cmflow_geometry::YawRateModel {
+        forward_offset_m: forward,
+        lateral_per_forward: lateral,
+    })
+}
+
+/// The Doppler ego settings of `--ego doppler`, or `None` for the network's own ego motion.
+fn doppler_ego(
+    args: &Args,
+    trained: &cmflow_nn::infer::TrainedRun,
+) -> anyhow::Result<Option<cmflow_eval::DopplerEgoConfig>> {
+    if args.ego == super::eval::EgoSource::Network {
+        return Ok(None);
+    }
+    let rotation = args.doppler_rotation.into();
+    let yaw = args.mounting.or(trained.train.doppler.yaw);
+    let config = cmflow_eval::DopplerEgoConfig {
+        rotation,
+        yaw,
+        ..cmflow_eval::DopplerEgoConfig::default()
+    };
+    anyhow::ensure!(
+        !config.needs_calibration(),
+        "--ego doppler with the yaw-rate rotation needs the radar's mounting: give --mounting FORWARD_M \
+         (the radar's distance ahead of the rear axle), or --doppler-rotation registration | none"
+    );
+    Ok(Some(config))
+}
+
+/// The model's prediction with the Doppler ego motion on its static points; the frame-1 fit is
+/// searched near `prior` (the previous pair's frame-2 velocity). A pair whose fit fails keeps
+/// the network's ego motion, with a warning.
+fn apply_doppler_ego(
+    p: &mut cmflow_nn::infer::Prediction,
+    (clip, frames, dt): (&str, &[FrameId], f64),
+    (pc1, pc2): (&[[f32; 5]], &[[f32; 5]]),
+    config: &cmflow_eval::DopplerEgoConfig,
+    prior: &mut Option<cmflow_geometry::VelocityPrior>,
+) {
+    let info = cmflow_samples::SampleInfo::new(clip, frames[0], frames[1], dt);
+    let sample = cmflow_samples::Sample::new(info, pc1.to_vec(), pc2.to_vec(), p.radar2_from_radar1);
+    match cmflow_eval::sample_doppler_ego(&sample, config, prior.as_ref()) {
+        Ok(ego) => {
+            let network = cmflow_eval::Prediction {
+                flow: std::mem::take(&mut p.flow),
+                pred_static: Some(p.static_mask.clone()),
+                transform: Some(p.radar2_from_radar1),
+            };
+            let fused = cmflow_eval::with_doppler_ego(&sample, &network, &ego);
+            p.flow = fused.flow;
+            p.radar2_from_radar1 = fused.transform.unwrap_or(p.radar2_from_radar1);
+            *prior = Some(cmflow_geometry::VelocityPrior {
+                velocity: ego.frame2.velocity,
+                radius_mps: config.fit.max_acceleration_mps2 * dt,
+            });
+        }
+        Err(e) => {
+            tracing::warn!("{e}; the network's own ego motion is kept for this pair");
+            *prior = None;
+        }
+    }
 }
 
 fn clip_frames(root: &Path, clip: &str) -> anyhow::Result<Vec<FrameId>> {
@@ -80,6 +168,8 @@ fn radar_frame(layout: &VodLayout, frame: FrameId, args: &Args) -> anyhow::Resul
 pub fn run(args: Args) -> anyhow::Result<()> {
     let run = scoring::run_of_checkpoint(&args.checkpoint)?;
     let trained = scoring::load_model(&run, Some(&args.checkpoint))?;
+    let doppler = doppler_ego(&args, &trained)?;
+    let mut prior = None;
     let mut runner = trained.sequence_runner(&cmflow_nn::cpu_device());
     let layout = VodLayout::new(&args.root);
     let frames = clip_frames(&args.root, &args.clip)?;
@@ -96,9 +186,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let current = radar_frame(&layout, w[1], &args)?;
         let start = Instant::now();
         let place = PairPlace::new(&args.clip, w[0], w[1]);
-        let p = runner
+        let mut p = runner
             .next_pair(&place, &previous, &current, args.dt as f32)
             .with_context(|| format!("inference on frames {}–{}", frame_name(w[0]), frame_name(w[1])))?;
+        if let Some(config) = &doppler {
+            apply_doppler_ego(
+                &mut p,
+                (&args.clip, w, args.dt),
+                (&previous, &current),
+                config,
+                &mut prior,
+            );
+        }
         let ms = start.elapsed().as_secs_f64() * 1e3;
         model_seconds += ms / 1e3;
         let name = format!("{}_{}", frame_name(w[0]), frame_name(w[1]));

@@ -373,9 +373,7 @@ pub fn ego_weighted(
 pub fn segmentation_weighted(logit: Tensor<2>, static_label: Tensor<2>, weight: Tensor<2>) -> Tensor<1> {
     let is_static = static_label * weight.clone();
     let moving = weight - is_static.clone();
-    let nll_static = log_sigmoid(logit.clone()).clamp_min(-100.0).neg();
-    let nll_moving = log_sigmoid(logit.neg()).clamp_min(-100.0).neg();
-    (masked_mean(nll_moving, moving) + masked_mean(nll_static, is_static)) * 0.5
+    balanced_bce(logit, is_static, moving)
 }
 
 /// Class-balanced BCE L_seg (SPEC §3.3) on static logits `[B, N]` against the pseudo static
@@ -383,9 +381,15 @@ pub fn segmentation_weighted(logit: Tensor<2>, static_label: Tensor<2>, weight: 
 /// contributes 0.
 pub fn segmentation(logit: Tensor<2>, static_label: Tensor<2>) -> Tensor<1> {
     let moving = static_label.clone().neg() + 1.0;
+    balanced_bce(logit, static_label, moving)
+}
+
+/// The mean of `−log ŝ` over the `is_static` mask and of `−log(1 − ŝ)` over the `moving` mask,
+/// averaged: each class weighs half, whatever its size.
+fn balanced_bce(logit: Tensor<2>, is_static: Tensor<2>, moving: Tensor<2>) -> Tensor<1> {
     let nll_static = log_sigmoid(logit.clone()).clamp_min(-100.0).neg(); // −log ŝ
     let nll_moving = log_sigmoid(logit.neg()).clamp_min(-100.0).neg(); // −log(1 − ŝ)
-    (masked_mean(nll_moving, moving) + masked_mean(nll_static, static_label)) * 0.5
+    (masked_mean(nll_moving, moving) + masked_mean(nll_static, is_static)) * 0.5
 }
 
 /// LiDAR flow loss L_mot (SPEC §3.4). `lidar_moving`: `[B, N]` (1 = S^l moving); `fg_flow`:
