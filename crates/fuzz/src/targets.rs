@@ -386,7 +386,9 @@ pub fn build(name: &str, bank: &mut SeedBank) -> Result<Target, String> {
         "pose_json" => {
             let mut seeds = weighted(bank.example("lidar/training/pose", "json"), 1);
             seeds.extend(weighted(bank.example("radar/training/pose", "json"), 1));
-            seeds.extend(weighted(bank.fixture_files("vod/radar/training/pose", "json")?, 1));
+            // The fixture writes poses where the VoD layout reads them (`lidar/training/pose`):
+            // the only seeds on a clone without the shared data folder.
+            seeds.extend(weighted(bank.fixture_files("vod/lidar/training/pose", "json")?, 1));
             path_target(
                 "pose_json",
                 "cmflow_vod::read_pose",
