@@ -135,13 +135,8 @@ fn registered_motion(p1: &[Vec3], p2: &[Vec3], motion: &DopplerEgoMotion, dt: f6
         return motion.radar2_from_radar1;
     };
     let (v1, v2) = (motion.frame1.velocity, motion.frame2.velocity);
-    // The motion for the first frame's yaw θ (frame 2 turned by θ in frame 1).
-    let motion_at = |theta: f64| {
-        let first_from_second = cmflow_geometry::rot_z(theta);
-        let travelled = 0.5 * dt * (v1 + first_from_second * v2);
-        let r = first_from_second.transpose();
-        Transform3::from_parts(r, -(r * travelled)).unwrap_or_else(|_| Transform3::identity())
-    };
+    // The motion for the yaw θ of frame 2 in frame 1.
+    let motion_at = |theta: f64| cmflow_geometry::ego_motion_for_yaw(&v1, &v2, dt, theta);
     let mut theta = 0.0;
     for _ in 0..REGISTRATION_ITERATIONS {
         let t = motion_at(theta);
@@ -307,6 +302,12 @@ mod tests {
     use cmflow_geometry::{ego_motion_from_velocities, static_radial_velocity};
     use cmflow_samples::SampleInfo;
 
+    /// The tests' radar, 2.5 m ahead of the no-slip point and aligned with the car.
+    const MOUNTING: YawRateModel = YawRateModel {
+        forward_offset_m: 2.5,
+        lateral_per_forward: 0.0,
+    };
+
     /// A sample of a static scene seen by a radar moving at `v` (both frames), with recorded
     /// ego motion from the same model, and one moving point at index 0.
     fn static_scene(v: Vec3, yaw: &YawRateModel, id: u32) -> Sample {
@@ -336,10 +337,7 @@ mod tests {
 
     #[test]
     fn baseline_gives_the_rigid_motion_and_flags_the_mover() {
-        let yaw = YawRateModel {
-            forward_offset_m: 2.5,
-            lateral_per_forward: 0.0,
-        };
+        let yaw = MOUNTING;
         let sample = static_scene(Vec3::new(10.0, 0.3, 0.0), &yaw, 1);
         let config = DopplerEgoConfig::yaw_rate(yaw);
         let ego = sample_doppler_ego(&sample, &config, None).unwrap();
@@ -359,10 +357,7 @@ mod tests {
 
     #[test]
     fn network_ego_is_replaced_on_static_points_only() {
-        let yaw = YawRateModel {
-            forward_offset_m: 2.5,
-            lateral_per_forward: 0.0,
-        };
+        let yaw = MOUNTING;
         let sample = static_scene(Vec3::new(6.0, 0.0, 0.0), &yaw, 1);
         let n = sample.pc1.len();
         let mut mask = vec![true; n];
@@ -410,10 +405,7 @@ mod tests {
     /// the yaw from the geometry alone (no mounting), the translation from the Doppler.
     #[test]
     fn registration_recovers_the_yaw_of_a_turning_pair() {
-        let mounting = YawRateModel {
-            forward_offset_m: 2.5,
-            lateral_per_forward: 0.0,
-        };
+        let mounting = MOUNTING;
         let (v1, v2) = (Vec3::new(8.0, 0.75, 0.0), Vec3::new(8.0, 0.75, 0.0));
         let truth = cmflow_geometry::ego_motion_from_velocities(&v1, &v2, 0.1, Some(&mounting));
         let world: Vec<Vec3> = (0..80)
@@ -455,10 +447,7 @@ mod tests {
 
     #[test]
     fn too_few_returns_name_the_frame() {
-        let yaw = YawRateModel {
-            forward_offset_m: 2.5,
-            lateral_per_forward: 0.0,
-        };
+        let yaw = MOUNTING;
         let mut sample = static_scene(Vec3::new(6.0, 0.0, 0.0), &yaw, 4);
         sample.pc2.truncate(2);
         let err = doppler_baseline(&[sample], &DopplerEgoConfig::translation_only()).unwrap_err();

@@ -497,6 +497,12 @@ pub fn fit_yaw_rate_model(observations: &[YawObservation]) -> Result<YawRateMode
 /// rotated into the first frame. Returns `radar2_from_radar1`.
 pub fn ego_motion_from_velocities(v1: &Vec3, v2: &Vec3, dt: f64, yaw: Option<&YawRateModel>) -> Transform3 {
     let angle = yaw.map_or(0.0, |m| 0.5 * dt * (m.yaw_rate(v1) + m.yaw_rate(v2)));
+    ego_motion_for_yaw(v1, v2, dt, angle)
+}
+
+/// The ego motion of [`ego_motion_from_velocities`] for a given yaw `angle` of the second frame
+/// in the first (rad, about the radar's z axis), however the angle was found.
+pub fn ego_motion_for_yaw(v1: &Vec3, v2: &Vec3, dt: f64, angle: f64) -> Transform3 {
     let first_from_second = rot_z(angle);
     let translation = 0.5 * dt * (v1 + first_from_second * v2);
     let r = first_from_second.transpose();

@@ -17,8 +17,8 @@ pub use boxes::{BoxCentre, CameraBox, OrientedBox};
 pub use calib::{Calibration, Pixel};
 pub use doppler::{
     DopplerEgoMotion, DopplerError, DopplerFitConfig, EgoVelocity, VelocityPrior, YawObservation, YawRateModel,
-    doppler_ego_motion, ego_motion_from_velocities, fit_ego_velocity, fit_ego_velocity_near, fit_yaw_rate_model,
-    recorded_yaw_rate, static_radial_velocity,
+    doppler_ego_motion, ego_motion_for_yaw, ego_motion_from_velocities, fit_ego_velocity, fit_ego_velocity_near,
+    fit_yaw_rate_model, recorded_yaw_rate, static_radial_velocity,
 };
 pub use kabsch::{KabschError, weighted_kabsch};
 pub use neighbors::{Neighbor, NeighborError, PointIndex};
