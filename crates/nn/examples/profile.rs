@@ -99,16 +99,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             };
             let f1 = g(l1);
             let f2 = g(l2);
-            let cost = net.cost.forward(
-                xyz1.clone(),
-                xyz2,
-                f1.clone(),
-                f2,
-                nb.knn12.clone(),
-                nb.knn11.clone(),
-                8,
-                direct,
-            );
+            let cost = net
+                .cost
+                .forward(xyz1.clone(), xyz2, f1.clone(), f2, &nb.knn12, &nb.knn11, 8, direct);
             sync(&cost);
             let t2 = Instant::now();
             let e0 = Tensor::cat(vec![ft1, f1, cost], 1);

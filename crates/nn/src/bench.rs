@@ -69,6 +69,10 @@ pub struct BenchReport {
     pub infer_ms: f64,
     /// Training step at `batch`, factorised, ms.
     pub train_step_ms: f64,
+    /// Cores busy during the timed factorised training steps: the process's CPU time over the
+    /// wall time (`None` where the platform does not report CPU time).
+    #[serde(default)]
+    pub train_cores_used: Option<f64>,
     /// The direct formulation's times (`None` with `factorised_only`).
     pub infer_direct_ms: Option<f64>,
     pub train_step_direct_ms: Option<f64>,
@@ -185,7 +189,8 @@ struct BenchClouds<'a> {
     dts: Vec<f32>,
 }
 
-/// Times one formulation on `device`: (training step ms, inference ms, trainable parameters).
+/// Times one formulation on `device`: (training step ms, inference ms, trainable parameters,
+/// cores busy during the timed training steps).
 fn time_formulation(
     cfg: &BenchConfig,
     mcfg: &ModelConfig,
@@ -193,7 +198,7 @@ fn time_formulation(
     device: &Device,
     direct: bool,
     progress: &dyn Fn(&str),
-) -> Result<(f64, f64, usize), NnError> {
+) -> Result<(f64, f64, usize, Option<f64>), NnError> {
     let name = if direct { "direct" } else { "factorised" };
     let spec = mcfg.neighbor_spec();
     let (r1, r2, dts) = (&clouds.pc1, &clouds.pc2, &clouds.dts);
@@ -207,7 +212,11 @@ fn time_formulation(
     let params = crate::model::trainable_params(&net);
     let mut optim = AdamConfig::new().init();
     let mut times = Vec::new();
+    let mut cpu = CpuClock::default();
     for it in 0..cfg.warmup + cfg.iters {
+        if it == cfg.warmup {
+            cpu = CpuClock::start();
+        }
         let t0 = Instant::now();
         let x = pair_input(r1, r2, dts, &spec, &ad)?;
         let loss = train_loss(net.forward(mcfg, &x, &opts));
@@ -219,9 +228,11 @@ fn time_formulation(
             times.push(t0.elapsed().as_secs_f64() * 1e3);
         }
     }
+    let cores = cpu.cores_used();
     let train = median(times);
+    let cores_text = cores.map_or(String::new(), |c| format!(", {c:.2} cores busy"));
     progress(&format!(
-        "{:?} {name}: train step (B={}, N={}) {train:.1} ms",
+        "{:?} {name}: train step (B={}, N={}) {train:.1} ms{cores_text}",
         cfg.size, cfg.batch, cfg.points
     ));
     // Inference, batch 1, eval-mode batch norm.
@@ -241,7 +252,49 @@ fn time_formulation(
         "{:?} {name}: inference (B=1, N={}) {infer:.1} ms",
         cfg.size, cfg.points
     ));
-    Ok((train, infer, params))
+    Ok((train, infer, params, cores))
+}
+
+/// Wall time and this process's CPU time (user + system, all threads) since `start`.
+#[derive(Default)]
+struct CpuClock {
+    start: Option<(Instant, f64)>,
+}
+
+impl CpuClock {
+    fn start() -> Self {
+        Self {
+            start: process_cpu_seconds().map(|cpu| (Instant::now(), cpu)),
+        }
+    }
+
+    /// CPU seconds per wall second since `start`: how many cores were busy on average
+    /// (`None` where the platform does not report CPU time).
+    fn cores_used(&self) -> Option<f64> {
+        let (t0, cpu0) = self.start?;
+        let wall = t0.elapsed().as_secs_f64();
+        Some((process_cpu_seconds()? - cpu0) / wall.max(1e-9))
+    }
+}
+
+/// User + system CPU time of this process so far, in seconds.
+#[cfg(unix)]
+fn process_cpu_seconds() -> Option<f64> {
+    let mut usage = std::mem::MaybeUninit::<libc::rusage>::uninit();
+    // SAFETY: `getrusage` fills the struct it is given, and reports failure by its return value.
+    let usage = unsafe {
+        if libc::getrusage(libc::RUSAGE_SELF, usage.as_mut_ptr()) != 0 {
+            return None;
+        }
+        usage.assume_init()
+    };
+    let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    Some(seconds(usage.ru_utime) + seconds(usage.ru_stime))
+}
+
+#[cfg(not(unix))]
+fn process_cpu_seconds() -> Option<f64> {
+    None
 }
 
 /// Times `cfg`; `progress` receives a line per finished measurement.
@@ -269,7 +322,7 @@ pub fn run_bench(cfg: &BenchConfig, progress: &dyn Fn(&str)) -> Result<BenchRepo
     } else {
         Some(time_formulation(cfg, &mcfg, &clouds, &base, true, progress)?)
     };
-    let (train_factorised, infer_factorised, params) = factorised;
+    let (train_factorised, infer_factorised, params, cores) = factorised;
     let macs = macs_per_pair(&mcfg, cfg.points);
     let gflop = 2.0 * macs as f64 * 1e-9;
     Ok(BenchReport {
@@ -281,8 +334,9 @@ pub fn run_bench(cfg: &BenchConfig, progress: &dyn Fn(&str)) -> Result<BenchRepo
         threads: rayon::current_num_threads(),
         infer_ms: infer_factorised,
         train_step_ms: train_factorised,
-        infer_direct_ms: direct.map(|(_, infer, _)| infer),
-        train_step_direct_ms: direct.map(|(train, _, _)| train),
+        infer_direct_ms: direct.map(|(_, infer, _, _)| infer),
+        train_step_direct_ms: direct.map(|(train, _, _, _)| train),
+        train_cores_used: cores,
         macs_per_pair: macs,
         infer_gflops: gflop / (infer_factorised * 1e-3),
         train_gflops: 3.0 * gflop * cfg.batch as f64 / (train_factorised * 1e-3),
@@ -326,6 +380,11 @@ mod tests {
         let r = run_bench(&cfg, &|_| {}).unwrap();
         assert!(r.infer_ms > 0.0 && r.train_step_ms > 0.0 && r.infer_direct_ms.is_some_and(|t| t > 0.0));
         assert!(r.infer_gflops.is_finite() && r.train_gflops > 0.0);
+        #[cfg(unix)]
+        assert!(
+            r.train_cores_used
+                .is_some_and(|c| c > 0.0 && c <= r.threads as f64 + 1.5)
+        );
         assert!(serde_json::to_string(&r).unwrap().contains("\"infer_ms\""));
         assert_eq!(r.device, "cpu (flex)");
         let only = run_bench(

@@ -85,5 +85,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         report.infer_gflops,
         report.train_gflops
     );
+    if let Some(cores) = report.train_cores_used {
+        println!(
+            "training step: {cores:.2} of {} cores busy (process CPU time / wall time)",
+            report.threads
+        );
+    }
     Ok(())
 }

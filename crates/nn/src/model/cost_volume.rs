@@ -9,6 +9,8 @@
 use burn::nn::Linear;
 use burn::prelude::*;
 
+use super::fused_train::{gather_combine_train_flex, slot_weighted_sum_train_flex};
+use super::grouping::SlotList;
 use super::init::Init;
 use super::layers::{PointInput, leaky_relu, linear};
 use crate::kernels::Act;
@@ -78,12 +80,14 @@ impl CostVolume {
         xyz2: Tensor<2>,
         f1: impl Into<PointInput>,
         f2: impl Into<PointInput>,
-        knn12: Tensor<1, Int>,
-        knn11: Tensor<1, Int>,
+        knn12: &SlotList,
+        knn11: &SlotList,
         k: usize,
         direct: bool,
     ) -> Tensor<2> {
         let (f1, f2): (PointInput, PointInput) = (f1.into(), f2.into());
+        let (knn12_host, knn11_host) = (&knn12.host, &knn11.host);
+        let (knn12, knn11) = (knn12.index.clone(), knn11.index.clone());
         let [r1, _] = xyz1.dims();
         let f = f1.width();
         let first = &self.mlp[0];
@@ -102,8 +106,11 @@ impl CostVolume {
                 u = u + b.val().reshape([1, c0]);
             }
             let v = f2.matmul(w.slice([f..2 * f, 0..c0])) + xyz2.clone().matmul(wx); // [R2, c0]
-            let h = v.select(0, knn12.clone()).reshape([k, r1, c0]) + u.reshape([1, r1, c0]); // [k, R1, c0]
-            leaky_relu(h.reshape([k * r1, c0]), SLOPE)
+            // [k·R1, c0]: LeakyReLU(v_j + u_i) over the slots, one fused operation in training.
+            gather_combine_train_flex(&v, &u, knn12_host, 1.0, Act::Leaky(SLOPE)).unwrap_or_else(|| {
+                let h = v.select(0, knn12.clone()).reshape([k, r1, c0]) + u.reshape([1, r1, c0]); // [k, R1, c0]
+                leaky_relu(h.reshape([k * r1, c0]), SLOPE)
+            })
         };
         let mut h = h;
         for l in &self.mlp[1..] {
@@ -113,12 +120,13 @@ impl CostVolume {
         // Point-to-patch: Σ_j WeightNet1(x2_j − x1_i) ⊙ h_ij.
         let dir12 = (xyz2.select(0, knn12).reshape([k, r1, 3]) - xyz1.clone().reshape([1, r1, 3])).reshape([k * r1, 3]); // [k·R1, 3]
         let w1 = self.weight_net1.forward(dir12); // [k·R1, C]
-        let cost = sum_slots(w1 * h, k, r1); // [R1, C]
+        let cost = slot_weighted_sum_train_flex(&w1, &h, k, r1, None).unwrap_or_else(|| sum_slots(w1 * h, k, r1)); // [R1, C]
         // Patch-to-patch: Σ_j WeightNet2(x1_j − x1_i) ⊙ cost_j over pc1 neighbours.
         let dir11 =
             (xyz1.clone().select(0, knn11.clone()).reshape([k, r1, 3]) - xyz1.reshape([1, r1, 3])).reshape([k * r1, 3]); // [k·R1, 3]
         let w2 = self.weight_net2.forward(dir11); // [k·R1, C]
-        sum_slots(w2 * cost.select(0, knn11), k, r1) // [R1, C]
+        slot_weighted_sum_train_flex(&w2, &cost, k, r1, Some(knn11_host))
+            .unwrap_or_else(|| sum_slots(w2 * cost.select(0, knn11), k, r1)) // [R1, C]
     }
 }
 

@@ -23,6 +23,7 @@ use burn::prelude::*;
 use burn::tensor::activation::relu;
 
 use super::fused::{gather_max_flex, gather_sub_flex};
+use super::fused_train::{gather_max_train_flex, gather_sub_train_flex};
 use super::grouping::{Grouping, max_slots};
 use super::init::Init;
 use super::layers::{ConvBnRelu, PointInput, Rows, activate, bn_affine, bn_is_training, bn_train_rows};
@@ -31,7 +32,7 @@ use crate::kernels::Act;
 /// The max over each row's `k` slots of the distinct-pair rows `h` (`[U, C]` → `[R, C]`), then
 /// ReLU when `then_relu`; one fused gather + max on plain flex.
 fn max_of_slots(h: Tensor<2>, g: &Grouping, r: usize, then_relu: bool) -> Tensor<2> {
-    if let Some(out) = gather_max_flex(&h, g, r, then_relu) {
+    if let Some(out) = gather_max_flex(&h, g, r, then_relu).or_else(|| gather_max_train_flex(&h, g, r, then_relu)) {
         return out;
     }
     activate(max_slots(h.select(0, g.pad.clone()), g.k, r), Act::relu_if(then_relu))
@@ -98,7 +99,8 @@ impl SetConvScale {
         let h = if training {
             let per_point = xyz_feat.matmul(w.clone()); // [R, c0]
             let centre = xyz.matmul(w.slice([0..3, 0..c0])); // [R, c0]
-            let grouped = per_point.select(0, g.rows_j.clone()) - centre.select(0, g.rows_i.clone()); // [U, c0]
+            let grouped = gather_sub_train_flex(&per_point, &centre, g)
+                .unwrap_or_else(|| per_point.select(0, g.rows_j.clone()) - centre.select(0, g.rows_i.clone())); // [U, c0]
             bn_train_rows(&self.first.bn, grouped, rows, true) // [U, c0]
         } else {
             // Batch norm folded: W' = W·diag(a); the shift b joins the centre term.

@@ -188,12 +188,19 @@ pub fn gather_sub_flex(p: &Tensor<2>, q: &Tensor<2>, g: &Grouping, relu: bool) -
     let [rq, cq] = q.dims();
     let h = &g.host;
     let in_range = |idx: &[u32], rows: usize| idx.iter().all(|&i| (i as usize) < rows);
-    if c != cq || !in_range(&h.rows_j, rp) || !in_range(&h.rows_i, rq) {
+    if c != cq || !in_range(&h.pairs.rows_j, rp) || !in_range(&h.pairs.rows_i, rq) {
         return None;
     }
     let (pv, qv) = (plain_flex(p)?, plain_flex(q)?);
-    let out = kernels::gather_sub(pv.as_slice()?, qv.as_slice()?, c, &h.rows_j, &h.rows_i, relu);
-    Some(plain_tensor(out, [h.rows_j.len(), c]))
+    let out = kernels::gather_sub(
+        pv.as_slice()?,
+        qv.as_slice()?,
+        c,
+        &h.pairs.rows_j,
+        &h.pairs.rows_i,
+        relu,
+    );
+    Some(plain_tensor(out, [h.pairs.rows_j.len(), c]))
 }
 
 /// `max over slots of x.select(0, pad)` (then ReLU) for `r` rows in one pass, at inference.

@@ -3,6 +3,8 @@
 
 use burn::prelude::*;
 
+use crate::kernels::training::PairIndex;
+
 /// One scale's neighbour lists for a batch of clouds of `R` points in total, on the device.
 #[derive(Clone, Debug)]
 pub struct Grouping {
@@ -33,9 +35,10 @@ impl Grouping {
         let (mut rows_j, mut rows_i, mut weight) = (Vec::new(), Vec::new(), Vec::new());
         // first[i·k + s]: the pair of slot (i, s), or the slot that first held the same row.
         let mut pair_of = vec![usize::MAX; r * k];
-        // Pairs in slot-major order of first occurrence.
-        for s in 0..k {
-            for i in 0..r {
+        // Pairs centre by centre, each centre's in the order of their first slot: a centre's
+        // pairs are one contiguous range of rows, which the max over slots reads in one sweep.
+        for i in 0..r {
+            for s in 0..k {
                 let list = &query_major[i * k..(i + 1) * k];
                 let j = list[s];
                 slots[s * r + i] = i64::from(j);
@@ -56,8 +59,7 @@ impl Grouping {
         let u = rows_j.len();
         let host = |v: &[i64]| v.iter().map(|&i| i as u32).collect::<Vec<u32>>();
         let host = std::sync::Arc::new(HostGrouping {
-            rows_j: host(&rows_j),
-            rows_i: host(&rows_i),
+            pairs: std::sync::Arc::new(PairIndex::new(host(&rows_j), host(&rows_i), r, r)),
             pad: host(&pad),
         });
         let int = |v: Vec<i64>| {
@@ -83,12 +85,36 @@ impl Grouping {
 }
 
 /// [`Grouping`]'s index lists on the host (row numbers fit in `u32`: a batch has at most a few
-/// hundred thousand rows).
+/// hundred thousand rows): the pairs with their inverses (for the backward of the training
+/// kernels) and the slots' pairs.
 #[derive(Debug, Default)]
 pub struct HostGrouping {
-    pub rows_j: Vec<u32>,
-    pub rows_i: Vec<u32>,
+    pub pairs: std::sync::Arc<PairIndex>,
     pub pad: Vec<u32>,
+}
+
+/// A slot-major neighbour list `[k·R]` (entry `s·R + i` is the `s`-th neighbour of row `i`) on
+/// the device, and on the host as (neighbour, centre) pairs for the fused training kernels.
+#[derive(Clone, Debug)]
+pub struct SlotList {
+    pub k: usize,
+    pub index: Tensor<1, Int>,
+    pub host: std::sync::Arc<PairIndex>,
+}
+
+impl SlotList {
+    /// From query-major lists `[R·k]`, the neighbours rows of a tensor of `rows` rows.
+    pub fn new(query_major: &[u32], k: usize, rows: usize, device: &Device) -> Self {
+        let slots = super::slot_major(query_major, k);
+        let r = query_major.len().checked_div(k).unwrap_or(0);
+        let n = slots.len();
+        let host: Vec<u32> = slots.iter().map(|&i| i as u32).collect();
+        Self {
+            k,
+            index: Tensor::<1, Int>::from_data(TensorData::new(slots, [n]), device),
+            host: std::sync::Arc::new(PairIndex::slots(host, r, rows)),
+        }
+    }
 }
 
 /// Max over the leading axis of a slot-major `[k·R, C]` tensor → `[R, C]`.

@@ -7,6 +7,7 @@ use burn::prelude::*;
 use burn::tensor::activation::relu;
 
 use super::fused::{add_bias_flex, bn_train_flex, linear_flex};
+use super::fused_train::linear_train_flex;
 use super::init::Init;
 use crate::kernels::Act;
 
@@ -52,6 +53,13 @@ pub fn bn_train_rows(bn: &BatchNorm, x: Tensor<2>, rows: Option<Rows>, then_relu
         Some(out) => (out.y, out.mean.reshape([1, c]), out.var.reshape([1, c])),
         None => bn_train_composed(bn, x, rows, then_relu),
     };
+    update_running_statistics(bn, mean, var);
+    y
+}
+
+/// burn's running-statistics update (momentum, detached) from a batch's `[1, C]` statistics.
+fn update_running_statistics(bn: &BatchNorm, mean: Tensor<2>, var: Tensor<2>) {
+    let [_, c] = mean.dims();
     let m = bn.momentum;
     let rm = bn.running_mean.value_sync();
     let rv = bn.running_var.value_sync();
@@ -59,7 +67,6 @@ pub fn bn_train_rows(bn: &BatchNorm, x: Tensor<2>, rows: Option<Rows>, then_relu
         .update((rm * (1.0 - m) + mean.detach().reshape([c]) * m).detach());
     bn.running_var
         .update((rv * (1.0 - m) + var.detach().reshape([c]) * m).detach());
-    y
 }
 
 /// [`bn_train_rows`] from burn operations: `(y, mean [1, C], variance [1, C])`.
@@ -94,7 +101,7 @@ fn add_bias(y: Tensor<2>, b: Tensor<1>, act: Act) -> Tensor<2> {
 /// `act(x·w + b)`: on plain flex the product goes straight into a fresh buffer and bias and
 /// activation follow in one pass; elsewhere burn's operations.
 pub fn linear(x: Tensor<2>, w: Tensor<2>, b: Option<Tensor<1>>, act: Act) -> Tensor<2> {
-    if let Some(out) = linear_flex(&x, &w, b.as_ref(), act) {
+    if let Some(out) = linear_flex(&x, &w, b.as_ref(), act).or_else(|| linear_train_flex(&x, &w, b.as_ref(), act)) {
         return out;
     }
     let [_, c] = w.dims();
@@ -241,7 +248,7 @@ impl ConvBnRelu {
     pub fn forward_rows(&self, x: Tensor<2>, rows: Option<Rows>, relu_after: bool) -> Tensor<2> {
         let w = self.linear.weight.val();
         if bn_is_training(&self.bn, &x.device()) {
-            bn_train_rows(&self.bn, x.matmul(w), rows, relu_after)
+            bn_train_rows(&self.bn, linear(x, w, None, Act::None), rows, relu_after)
         } else {
             let [_, c] = w.dims();
             let (a, b) = bn_affine(&self.bn);

@@ -3,6 +3,7 @@
 pub mod cost_volume;
 pub mod encoder;
 pub(crate) mod fused;
+pub(crate) mod fused_train;
 pub mod grouping;
 pub mod heads;
 pub mod init;
@@ -237,8 +238,10 @@ pub struct NeighborTensors {
     pub ball1: Vec<grouping::Grouping>,
     /// Per encoder scale: the ball-query grouping of pc2 in pc2.
     pub ball2: Vec<grouping::Grouping>,
-    pub knn12: Tensor<1, Int>,
-    pub knn11: Tensor<1, Int>,
+    /// The cost volume's k nearest pc2 points of each pc1 point.
+    pub knn12: grouping::SlotList,
+    /// The cost volume's k nearest pc1 points of each pc1 point.
+    pub knn11: grouping::SlotList,
 }
 
 /// Query-major `[R·k]` (row `i`'s k neighbours together) → slot-major `[k·R]`.
@@ -260,26 +263,27 @@ impl NeighborTensors {
     /// `nb` holds query-major lists (as `NeighborSpec::compute` returns
     /// them); `ks` the per-scale neighbour counts and `k_cost` the cost volume's.
     pub fn from_lists(nb: &crate::neighbors::BatchNeighbors, ks: &[usize], k_cost: usize, device: &Device) -> Self {
-        let t = |v: &[u32], k: usize| {
-            let data = slot_major(v, k);
-            let n = data.len();
-            Tensor::<1, Int>::from_data(TensorData::new(data, [n]), device)
+        use rayon::prelude::*;
+        // The eight or so groupings of a batch are independent: built in parallel, each the
+        // same as built alone.
+        let groupings = |lists: &[Vec<u32>]| -> Vec<grouping::Grouping> {
+            lists
+                .par_iter()
+                .zip(ks)
+                .map(|(v, &k)| grouping::Grouping::new(v, k, device))
+                .collect()
         };
+        let rows1 = nb.knn11.len().checked_div(k_cost).unwrap_or(0);
+        let rows2 = nb
+            .ball2
+            .first()
+            .zip(ks.first())
+            .map_or(0, |(v, &k)| v.len().checked_div(k).unwrap_or(0));
         Self {
-            ball1: nb
-                .ball1
-                .iter()
-                .zip(ks)
-                .map(|(v, &k)| grouping::Grouping::new(v, k, device))
-                .collect(),
-            ball2: nb
-                .ball2
-                .iter()
-                .zip(ks)
-                .map(|(v, &k)| grouping::Grouping::new(v, k, device))
-                .collect(),
-            knn12: t(&nb.knn12, k_cost),
-            knn11: t(&nb.knn11, k_cost),
+            ball1: groupings(&nb.ball1),
+            ball2: groupings(&nb.ball2),
+            knn12: grouping::SlotList::new(&nb.knn12, k_cost, rows2, device),
+            knn11: grouping::SlotList::new(&nb.knn11, k_cost, rows1, device),
         }
     }
 }
@@ -372,8 +376,8 @@ impl Network {
             xyz2,
             f1,
             f2,
-            nb.knn12.clone(),
-            nb.knn11.clone(),
+            &nb.knn12,
+            &nb.knn11,
             cfg.k_cost,
             opts.direct,
         ); // [B·N, C_cost]

@@ -1,5 +1,6 @@
 use super::*;
 use crate::batch::pair_input;
+use crate::kernels::Act;
 use burn::tensor::activation::relu;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -568,4 +569,105 @@ fn fused_inference_kernels_equal_burn_ops() {
     assert!(fused::gather_sub_flex(&pa, &pa, &g, true).is_none());
     assert!(fused::add_bias_flex(&pa, &Tensor::<1>::zeros([c], &ad), crate::kernels::Act::Relu).is_none());
     assert!(fused::linear_flex(&pa, &pa.clone().transpose(), None, crate::kernels::Act::None).is_none());
+}
+
+#[test]
+fn fused_training_ops_equal_composed_burn_ops() {
+    // Each training-mode autodiff operation against the burn operations it replaces (the GPU
+    // path): outputs and the gradients of every input, for a loss Σ y ⊙ r.
+    let ad = Device::flex().autodiff();
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let (n, k, c) = (120, 8, 19);
+    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n)
+        .iter()
+        .map(cmflow_samples::point_xyz)
+        .collect();
+    let g = grouping::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, &ad);
+    assert!(g.pairs() < n * k, "the ball query should pad some lists");
+    let check = |name: &str, fused: Tensor<2>, composed: Tensor<2>, inputs: &[&Tensor<2>], seed: u64| {
+        let r = normal::<2>(seed, fused.dims(), &ad);
+        assert!(
+            rel_diff(&values(fused.clone()), &values(composed.clone())) < 1e-5,
+            "{name}: output"
+        );
+        let ga = (fused * r.clone()).sum().backward();
+        let gb = (composed * r).sum().backward();
+        for (i, x) in inputs.iter().enumerate() {
+            let (a, b) = (values(x.grad(&ga).unwrap()), values(x.grad(&gb).unwrap()));
+            assert!(
+                rel_diff(&a, &b) < 1e-4,
+                "{name}: gradient of input {i}: {}",
+                rel_diff(&a, &b)
+            );
+        }
+    };
+    let p = normal::<2>(120, [n, c], &ad).require_grad();
+    let q = normal::<2>(121, [n, c], &ad).require_grad();
+    let w = normal::<2>(122, [c, 23], &ad).require_grad();
+    let b = normal::<1>(123, [23], &ad).require_grad();
+    for act in [Act::None, Act::Relu, Act::Leaky(0.1)] {
+        let fused = fused_train::linear_train_flex(&p, &w, Some(&b), act).expect("autodiff flex");
+        let composed = layers::activate(p.clone().matmul(w.clone()) + b.clone().reshape([1, 23]), act);
+        check(&format!("linear {act:?}"), fused, composed, &[&p, &w], 124);
+        let ga = (fused_train::linear_train_flex(&p, &w, Some(&b), act).unwrap())
+            .sum()
+            .backward();
+        let gb = layers::activate(p.clone().matmul(w.clone()) + b.clone().reshape([1, 23]), act)
+            .sum()
+            .backward();
+        assert!(rel_diff(&values(b.grad(&ga).unwrap()), &values(b.grad(&gb).unwrap())) < 1e-4);
+        let fused = fused_train::linear_train_flex(&p, &w, None, act).expect("autodiff flex");
+        check(
+            &format!("linear {act:?}, no bias"),
+            fused,
+            layers::activate(p.clone().matmul(w.clone()), act),
+            &[&p, &w],
+            125,
+        );
+    }
+    let fused = fused_train::gather_sub_train_flex(&p, &q, &g).expect("autodiff flex");
+    let composed = p.clone().select(0, g.rows_j.clone()) - q.clone().select(0, g.rows_i.clone());
+    assert_eq!(
+        values(fused.clone()),
+        values(composed.clone()),
+        "gather − centre is exact"
+    );
+    check("gather sub", fused.clone(), composed, &[&p, &q], 126);
+    let h = normal::<2>(127, [g.pairs(), c], &ad).require_grad();
+    for then_relu in [false, true] {
+        let fused = fused_train::gather_max_train_flex(&h, &g, n, then_relu).expect("autodiff flex");
+        let act = Act::relu_if(then_relu);
+        let composed = layers::activate(grouping::max_slots(h.clone().select(0, g.pad.clone()), k, n), act);
+        assert_eq!(values(fused.clone()), values(composed.clone()), "the max is exact");
+        check(&format!("gather max, relu {then_relu}"), fused, composed, &[&h], 128);
+    }
+    // The cost volume's slots: LeakyReLU(v_j + u_i) and Σ_s w ⊙ x, x gathered or not.
+    let kc = 4;
+    let list: Vec<u32> = (0..n * kc).map(|i| ((i * 37 + 11) % n) as u32).collect();
+    let slots = grouping::SlotList::new(&list, kc, n, &ad);
+    let first =
+        fused_train::gather_combine_train_flex(&p, &q, &slots.host, 1.0, Act::Leaky(0.1)).expect("autodiff flex");
+    let composed = layers::leaky_relu(
+        (p.clone().select(0, slots.index.clone()).reshape([kc, n, c]) + q.clone().reshape([1, n, c]))
+            .reshape([kc * n, c]),
+        0.1,
+    );
+    check("gather + centre, leaky", first, composed, &[&p, &q], 129);
+    let wt = normal::<2>(130, [kc * n, c], &ad).require_grad();
+    let hx = normal::<2>(131, [kc * n, c], &ad).require_grad();
+    let slot_sum = |t: Tensor<2>| t.reshape([kc, n * c]).sum_dim(0).reshape([n, c]);
+    let fused = fused_train::slot_weighted_sum_train_flex(&wt, &hx, kc, n, None).expect("autodiff flex");
+    check("Σ w ⊙ h", fused, slot_sum(wt.clone() * hx.clone()), &[&wt, &hx], 132);
+    let fused = fused_train::slot_weighted_sum_train_flex(&wt, &p, kc, n, Some(&slots.host)).expect("autodiff flex");
+    check(
+        "Σ w ⊙ p[j]",
+        fused,
+        slot_sum(wt.clone() * p.clone().select(0, slots.index.clone())),
+        &[&wt, &p],
+        133,
+    );
+    // Without autodiff the training operations step aside.
+    let plain = p.clone().inner();
+    assert!(fused_train::linear_train_flex(&plain, &w.clone().inner(), None, Act::None).is_none());
+    assert!(fused_train::gather_sub_train_flex(&plain, &plain, &g).is_none());
 }

@@ -306,77 +306,140 @@ struct EpochContext<'a> {
     device: &'a Device,
 }
 
+/// One step's inputs, built from the data alone (no network): the resampled samples, the
+/// batch's device tensors and neighbour lists, and the loss targets.
+struct PreparedStep {
+    samples: Vec<Sample>,
+    dts: Vec<f32>,
+    x: PairInput,
+    targets: LossTargets,
+    /// The first frame of a mini-clip (the GRU state of CMFlow(T) starts afresh).
+    clip_start: bool,
+}
+
+/// Builds one step's inputs for the frame `frame` (sample indices) of `epoch`.
+fn prepare_step(ctx: &EpochContext, frame: &[usize], epoch: usize, clip_start: bool) -> Result<PreparedStep, NnError> {
+    let cfg = ctx.cfg;
+    let samples: Vec<Sample> = frame
+        .iter()
+        .map(|&i| {
+            resample_sample(
+                &ctx.train_set[i],
+                cfg.points,
+                &mut sample_rng(cfg.seed, epoch as u64, i as u64),
+            )
+        })
+        .collect();
+    let r1: Vec<&[[f32; 5]]> = samples.iter().map(|s| s.pc1.as_slice()).collect();
+    let r2: Vec<&[[f32; 5]]> = samples.iter().map(|s| s.pc2.as_slice()).collect();
+    let dts: Vec<f32> = samples.iter().map(|s| interval(s, cfg.compat)).collect();
+    let x = pair_input(&r1, &r2, &dts, &ctx.model.neighbor_spec(), ctx.device)?;
+    let opts: Vec<Option<OptInfo>> = samples.iter().map(opt_info).collect();
+    let cues: Vec<Option<DopplerCue>> = frame.iter().map(|&i| ctx.doppler.get(i).cloned().flatten()).collect();
+    let targets = build_targets(
+        &samples,
+        &opts,
+        &cues,
+        cfg.supervision,
+        cfg.compat,
+        &ctx.camera,
+        &ctx.params,
+        ctx.device,
+    )?;
+    Ok(PreparedStep {
+        samples,
+        dts,
+        x,
+        targets,
+        clip_start,
+    })
+}
+
 /// One epoch over `batches` (per batch, per frame of its mini-clip, the sample indices): one
 /// optimiser step per frame. Returns the trained network, the mean of the step losses and the
 /// number of steps.
+///
+/// The next step's inputs are built on a second thread while the current step trains: they
+/// depend on the data alone, so the steps and their results are the same as built in turn, and
+/// the serial parts of both overlap on the two cores.
 fn train_epoch(
     ctx: &EpochContext,
-    mut net: Network,
+    net: Network,
     optim: &mut ModuleOptimizer,
     batches: &[Vec<Vec<usize>>],
     epoch: usize,
     lr: f64,
     progress: &(dyn Fn(TrainProgress) + Sync),
 ) -> Result<(Network, LossValues, usize), NnError> {
-    let cfg = ctx.cfg;
+    std::thread::scope(|scope| {
+        // One step waits in the channel while the next is built: two ahead at most.
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Result<PreparedStep, NnError>>(1);
+        scope.spawn(move || {
+            for batch in batches {
+                for (f, frame) in batch.iter().enumerate() {
+                    let step = prepare_step(ctx, frame, epoch, f == 0);
+                    let failed = step.is_err();
+                    // A closed channel: the trainer stopped (an error); so do we.
+                    if tx.send(step).is_err() || failed {
+                        return;
+                    }
+                }
+            }
+        });
+        train_steps(ctx, net, optim, rx.into_iter(), epoch, lr, progress)
+    })
+}
+
+/// The optimiser steps of one epoch over prepared steps, in order.
+fn train_steps(
+    ctx: &EpochContext,
+    mut net: Network,
+    optim: &mut ModuleOptimizer,
+    prepared: impl Iterator<Item = Result<PreparedStep, NnError>>,
+    epoch: usize,
+    lr: f64,
+    progress: &(dyn Fn(TrainProgress) + Sync),
+) -> Result<(Network, LossValues, usize), NnError> {
     let mut sum = LossValues::default();
     let mut steps = 0usize;
-    for batch in batches {
-        // The GRU state (CMFlow(T)) runs along the frames of a mini-clip, detached per step.
-        let mut hidden: Option<Tensor<2>> = None;
-        for frame in batch {
-            let samples: Vec<Sample> = frame
-                .iter()
-                .map(|&i| {
-                    resample_sample(
-                        &ctx.train_set[i],
-                        cfg.points,
-                        &mut sample_rng(cfg.seed, epoch as u64, i as u64),
-                    )
-                })
-                .collect();
-            let r1: Vec<&[[f32; 5]]> = samples.iter().map(|s| s.pc1.as_slice()).collect();
-            let r2: Vec<&[[f32; 5]]> = samples.iter().map(|s| s.pc2.as_slice()).collect();
-            let dts: Vec<f32> = samples.iter().map(|s| interval(s, cfg.compat)).collect();
-            let x = pair_input(&r1, &r2, &dts, &ctx.model.neighbor_spec(), ctx.device)?;
-            let opts: Vec<Option<OptInfo>> = samples.iter().map(opt_info).collect();
-            let cues: Vec<Option<DopplerCue>> = frame.iter().map(|&i| ctx.doppler.get(i).cloned().flatten()).collect();
-            let targets = build_targets(
-                &samples,
-                &opts,
-                &cues,
-                cfg.supervision,
-                cfg.compat,
-                &ctx.camera,
-                &ctx.params,
-                ctx.device,
-            )?;
-            let fwd = ForwardOptions {
-                static_label: targets.static_label.clone(),
-                hidden: hidden.take(),
-                direct: cfg.direct,
-            };
-            let output = net.forward(ctx.model, &x, &fwd);
-            hidden = output.hidden.clone().map(Tensor::detach);
-            let terms = step_loss(ctx, &net, &samples, &dts, &x, &output, &targets)?;
-            let values = terms.values();
-            if !values.total.is_finite() {
-                return Err(NnError::Diverged {
-                    epoch,
-                    step: steps,
-                    loss: format!("{values:?}"),
-                });
-            }
-            let grads = GradientsParams::from_grads(terms.total.backward(), &net);
-            net = optim.step(lr, net, grads);
-            accumulate(&mut sum, &values);
-            steps += 1;
-            progress(TrainProgress::Step {
+    // The GRU state (CMFlow(T)) runs along the frames of a mini-clip, detached per step.
+    let mut hidden: Option<Tensor<2>> = None;
+    for step in prepared {
+        let PreparedStep {
+            samples,
+            dts,
+            x,
+            targets,
+            clip_start,
+        } = step?;
+        if clip_start {
+            hidden = None;
+        }
+        let fwd = ForwardOptions {
+            static_label: targets.static_label.clone(),
+            hidden: hidden.take(),
+            direct: ctx.cfg.direct,
+        };
+        let output = net.forward(ctx.model, &x, &fwd);
+        hidden = output.hidden.clone().map(Tensor::detach);
+        let terms = step_loss(ctx, &net, &samples, &dts, &x, &output, &targets)?;
+        let values = terms.values();
+        if !values.total.is_finite() {
+            return Err(NnError::Diverged {
                 epoch,
                 step: steps,
-                loss: values,
+                loss: format!("{values:?}"),
             });
         }
+        let grads = GradientsParams::from_grads(terms.total.backward(), &net);
+        net = optim.step(lr, net, grads);
+        accumulate(&mut sum, &values);
+        steps += 1;
+        progress(TrainProgress::Step {
+            epoch,
+            step: steps,
+            loss: values,
+        });
     }
     Ok((net, scale(&sum, steps), steps))
 }

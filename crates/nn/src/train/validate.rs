@@ -8,7 +8,7 @@ use super::data::interval;
 use crate::batch::{pair_input, xyz};
 use crate::error::NnError;
 use crate::metrics::{MetricsMean, ValidationMetrics, frame_metrics};
-use crate::model::{ForwardOptions, ModelConfig, ModelKind, Network};
+use crate::model::{ForwardOptions, ModelConfig, ModelKind, Network, PairInput};
 use crate::sequence::HiddenSchedule;
 
 /// Validation metrics of `net` (eval mode) on resampled val samples. CMFlow(T) runs the frames
@@ -30,43 +30,59 @@ pub fn validate(
     };
     let mut hidden: Option<Tensor<2>> = None;
     let mut schedule = HiddenSchedule::new(cfg.clip_len, cfg.compat);
-    for chunk in val.chunks(bs) {
-        let r1: Vec<&[[f32; 5]]> = chunk.iter().map(|s| s.pc1.as_slice()).collect();
-        let r2: Vec<&[[f32; 5]]> = chunk.iter().map(|s| s.pc2.as_slice()).collect();
-        let dts: Vec<f32> = chunk.iter().map(|s| interval(s, cfg.compat)).collect();
-        let x = pair_input(&r1, &r2, &dts, &mcfg.neighbor_spec(), device)?;
-        if mcfg.kind == ModelKind::CmflowT && schedule.restart_before(&chunk[0].info.place()) {
-            hidden = None;
-        }
-        let out = model.forward(
-            mcfg,
-            &x,
-            &ForwardOptions {
-                hidden: hidden.take(),
-                ..Default::default()
-            },
-        );
-        hidden = out.hidden.clone();
-        let n = chunk[0].pc1.len();
-        let flow = out
-            .flow
-            .into_data()
-            .try_to_vec::<f32>()
-            .map_err(|e| NnError::Batch(format!("{e:?}")))?;
-        for (b, s) in chunk.iter().enumerate() {
-            let pred: Vec<[f32; 3]> = (0..n)
-                .map(|i| {
-                    [
-                        flow[(b * n + i) * 3],
-                        flow[(b * n + i) * 3 + 1],
-                        flow[(b * n + i) * 3 + 2],
-                    ]
-                })
-                .collect();
-            if let Some(gt) = &s.gt_flow {
-                mean.add(frame_metrics(&xyz(&s.pc1), &pred, gt));
+    let spec = mcfg.neighbor_spec();
+    // The next chunk's inputs (neighbour lists, tensors) are built on a second thread while
+    // the network runs on this one: they depend on the data alone.
+    std::thread::scope(|scope| {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<Result<PairInput, NnError>>(1);
+        scope.spawn(move || {
+            for chunk in val.chunks(bs) {
+                let r1: Vec<&[[f32; 5]]> = chunk.iter().map(|s| s.pc1.as_slice()).collect();
+                let r2: Vec<&[[f32; 5]]> = chunk.iter().map(|s| s.pc2.as_slice()).collect();
+                let dts: Vec<f32> = chunk.iter().map(|s| interval(s, cfg.compat)).collect();
+                let x = pair_input(&r1, &r2, &dts, &spec, device);
+                let failed = x.is_err();
+                if tx.send(x).is_err() || failed {
+                    return;
+                }
+            }
+        });
+        for (chunk, x) in val.chunks(bs).zip(rx) {
+            let x = x?;
+            if mcfg.kind == ModelKind::CmflowT && schedule.restart_before(&chunk[0].info.place()) {
+                hidden = None;
+            }
+            let out = model.forward(
+                mcfg,
+                &x,
+                &ForwardOptions {
+                    hidden: hidden.take(),
+                    ..Default::default()
+                },
+            );
+            hidden = out.hidden.clone();
+            let n = chunk[0].pc1.len();
+            let flow = out
+                .flow
+                .into_data()
+                .try_to_vec::<f32>()
+                .map_err(|e| NnError::Batch(format!("{e:?}")))?;
+            for (b, s) in chunk.iter().enumerate() {
+                let pred: Vec<[f32; 3]> = (0..n)
+                    .map(|i| {
+                        [
+                            flow[(b * n + i) * 3],
+                            flow[(b * n + i) * 3 + 1],
+                            flow[(b * n + i) * 3 + 2],
+                        ]
+                    })
+                    .collect();
+                if let Some(gt) = &s.gt_flow {
+                    mean.add(frame_metrics(&xyz(&s.pc1), &pred, gt));
+                }
             }
         }
-    }
+        Ok::<(), NnError>(())
+    })?;
     Ok(mean.mean())
 }

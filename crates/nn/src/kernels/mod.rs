@@ -14,6 +14,72 @@ use std::mem::MaybeUninit;
 
 use rayon::prelude::*;
 
+/// Runs `body` with `$f` bound to `act` as a closure of its own type, so each activation gets
+/// its own copy of the loop, with the activation inlined and the loop vectorised (a `match` on
+/// the activation inside the loop keeps it scalar).
+macro_rules! with_act {
+    ($act:expr, |$f:ident| $body:expr) => {
+        match $act {
+            Act::None => {
+                let $f = |v: f32| v;
+                $body
+            }
+            Act::Relu => {
+                let $f = |v: f32| v.max(0.0);
+                $body
+            }
+            Act::Leaky(slope) => {
+                let $f = move |v: f32| v.max(slope * v);
+                $body
+            }
+        }
+    };
+}
+
+/// `with_act!` for the derivative: `$d(y, g)` is the gradient before `act` from the gradient `g`
+/// after it and the output `y` (see `Act::grad`).
+macro_rules! with_act_grad {
+    ($act:expr, |$d:ident| $body:expr) => {
+        match $act {
+            Act::None => {
+                let $d = |_y: f32, g: f32| g;
+                $body
+            }
+            Act::Relu => {
+                let $d = |y: f32, g: f32| select(y > 0.0, g, 0.0);
+                $body
+            }
+            Act::Leaky(slope) => {
+                let $d = move |y: f32, g: f32| select(y > 0.0, g, slope * g);
+                $body
+            }
+        }
+    };
+}
+
+/// `if cond { a } else { b }` as bit masks: the compiler turns a float `if` inside a loop into a
+/// branch, which keeps the loop scalar; masks vectorise. Exact: the chosen value's bits.
+#[inline(always)]
+pub(crate) fn select(cond: bool, a: f32, b: f32) -> f32 {
+    let mask = 0u32.wrapping_sub(u32::from(cond));
+    f32::from_bits((a.to_bits() & mask) | (b.to_bits() & !mask))
+}
+
+/// Runs `body` with the const `$r` equal to `relu`, so loops generic over it are specialised.
+macro_rules! with_relu {
+    ($relu:expr, $r:ident => $body:expr) => {
+        if $relu {
+            const $r: bool = true;
+            $body
+        } else {
+            const $r: bool = false;
+            $body
+        }
+    };
+}
+
+pub mod training;
+
 /// Rows per parallel block. Fixed, so the order of the reductions is too.
 const BLOCK_ROWS: usize = 512;
 
@@ -55,26 +121,35 @@ fn block_sums(x: &[f32], c: usize, f: impl Fn(usize, &[f32]) -> Vec<f64> + Sync)
     total
 }
 
+/// One block's weighted sums `[Σ w·x ; Σ w·x²]` per channel (f32 within the block), the rows
+/// being rows `first..` of the batch.
+pub(crate) fn block_moments(block: &[f32], c: usize, first: usize, rows: Option<RowWeights>) -> Vec<f64> {
+    let (mut s1, mut s2) = (vec![0.0f32; c], vec![0.0f32; c]);
+    for (i, row) in block.chunks_exact(c).enumerate() {
+        let w = rows.map_or(1.0, |r| r.weights[first + i]);
+        let (s1, s2, row) = (&mut s1[..c], &mut s2[..c], &row[..c]);
+        for ch in 0..c {
+            let v = row[ch];
+            s1[ch] += w * v;
+            s2[ch] += w * v * v;
+        }
+    }
+    s1.iter().chain(&s2).map(|&v| f64::from(v)).collect()
+}
+
 /// Batch statistics of `x` (`[rows, C]`, each row counted with its weight, or once) and the
 /// affine map they give with `gamma`, `beta`.
 pub fn bn_frame(x: &[f32], c: usize, rows: Option<RowWeights>, gamma: &[f32], beta: &[f32], eps: f64) -> BnFrame {
     assert_rows("bn_frame", x.len(), c);
     let n_rows = x.len() / c;
     let total = rows.map_or(n_rows, |r| r.total) as f64;
-    let sums = block_sums(x, c, |first, block| {
-        // f32 sums within a block (≤ BLOCK_ROWS rows), f64 across blocks.
-        let (mut s1, mut s2) = (vec![0.0f32; c], vec![0.0f32; c]);
-        for (i, row) in block.chunks_exact(c).enumerate() {
-            let w = rows.map_or(1.0, |r| r.weights[first + i]);
-            let (s1, s2, row) = (&mut s1[..c], &mut s2[..c], &row[..c]);
-            for ch in 0..c {
-                let v = row[ch];
-                s1[ch] += w * v;
-                s2[ch] += w * v * v;
-            }
-        }
-        s1.iter().chain(&s2).map(|&v| f64::from(v)).collect()
-    });
+    // f32 sums within a block (≤ BLOCK_ROWS rows), f64 across blocks.
+    let sums = block_sums(x, c, |first, block| block_moments(block, c, first, rows));
+    frame_from_sums(&sums, c, total, gamma, beta, eps)
+}
+
+/// The batch norm's frame from the moments `[Σ w·x ; Σ w·x²]` of `total` rows.
+pub(crate) fn frame_from_sums(sums: &[f64], c: usize, total: f64, gamma: &[f32], beta: &[f32], eps: f64) -> BnFrame {
     let mut frame = BnFrame {
         mean: Vec::with_capacity(c),
         var: Vec::with_capacity(c),
@@ -113,28 +188,30 @@ fn affine_act(x: &[f32], c: usize, scale: Option<&[f32]>, shift: &[f32], act: Ac
         shift.len() >= c && scale.is_none_or(|s| s.len() >= c),
         "affine_act: fewer than {c} channel parameters"
     );
-    // SAFETY: every row of every block is written in full (`o` is one whole row).
-    unsafe {
-        fill_blocks(x.len(), c, |first, out| {
-            let xb = &x[first * c..first * c + out.len()];
-            for (o, xr) in out.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
-                let (o, xr, shift) = (&mut o[..c], &xr[..c], &shift[..c]);
-                match scale {
-                    Some(scale) => {
-                        let scale = &scale[..c];
-                        for ch in 0..c {
-                            o[ch].write(act.apply(xr[ch] * scale[ch] + shift[ch]));
+    with_act!(act, |f| {
+        // SAFETY: every row of every block is written in full (`o` is one whole row).
+        unsafe {
+            fill_blocks(x.len(), c, |first, out| {
+                let xb = &x[first * c..first * c + out.len()];
+                for (o, xr) in out.chunks_exact_mut(c).zip(xb.chunks_exact(c)) {
+                    let (o, xr, shift) = (&mut o[..c], &xr[..c], &shift[..c]);
+                    match scale {
+                        Some(scale) => {
+                            let scale = &scale[..c];
+                            for ch in 0..c {
+                                o[ch].write(f(xr[ch] * scale[ch] + shift[ch]));
+                            }
                         }
-                    }
-                    None => {
-                        for ch in 0..c {
-                            o[ch].write(act.apply(xr[ch] + shift[ch]));
+                        None => {
+                            for ch in 0..c {
+                                o[ch].write(f(xr[ch] + shift[ch]));
+                            }
                         }
                     }
                 }
-            }
-        })
-    }
+            })
+        }
+    })
 }
 
 /// Panics unless `len` is a whole number of rows of `c ≥ 1` channels: every kernel writes whole
@@ -194,16 +271,7 @@ pub fn bn_backward(
     let n_rows = x.len() / c;
     let total = rows.map_or(n_rows, |r| r.total).max(1) as f32;
     let coef: Vec<f32> = (0..c).map(|ch| gamma[ch] * frame.rstd[ch]).collect();
-    let sums = block_sums(gy, c, |first, gb| {
-        let xb = &x[first * c..first * c + gb.len()];
-        let (mut sg, mut sgx) = (vec![0.0f32; c], vec![0.0f32; c]);
-        for (gr, xr) in gb.chunks_exact(c).zip(xb.chunks_exact(c)) {
-            grad_sums_row(gr, xr, frame, relu, &mut sg, &mut sgx);
-        }
-        sg.iter().chain(&sgx).map(|&v| f64::from(v)).collect()
-    });
-    let dbeta: Vec<f32> = sums[..c].iter().map(|&v| v as f32).collect();
-    let dgamma: Vec<f32> = sums[c..].iter().map(|&v| v as f32).collect();
+    let (dbeta, dgamma) = bn_grad_sums(gy, x, c, frame, relu);
     // SAFETY: `grad_input_row` writes every element of each whole row `dr`.
     let dx = unsafe {
         fill_blocks(x.len(), c, |first, dblock| {
@@ -216,28 +284,44 @@ pub fn bn_backward(
                 .enumerate()
             {
                 let share = rows.map_or(1.0, |r| r.weights[first + i]) / total;
-                grad_input_row(gr, xr, frame, relu, share, (&coef, &dbeta, &dgamma), dr);
+                with_relu!(relu, R => grad_input_row::<R>(gr, xr, frame, share, (&coef, &dbeta, &dgamma), dr));
             }
         })
     };
     (dx, dgamma, dbeta)
 }
 
+/// `(dβ, dγ) = (Σ g, Σ g·x̂)` per channel of a training-mode batch norm (+ ReLU), `g` being the
+/// gradient before the ReLU.
+pub(crate) fn bn_grad_sums(gy: &[f32], x: &[f32], c: usize, frame: &BnFrame, relu: bool) -> (Vec<f32>, Vec<f32>) {
+    let sums = block_sums(gy, c, |first, gb| {
+        let xb = &x[first * c..first * c + gb.len()];
+        let (mut sg, mut sgx) = (vec![0.0f32; c], vec![0.0f32; c]);
+        for (gr, xr) in gb.chunks_exact(c).zip(xb.chunks_exact(c)) {
+            with_relu!(relu, R => grad_sums_row::<R>(gr, xr, frame, &mut sg, &mut sgx));
+        }
+        sg.iter().chain(&sgx).map(|&v| f64::from(v)).collect()
+    });
+    let dbeta: Vec<f32> = sums[..c].iter().map(|&v| v as f32).collect();
+    let dgamma: Vec<f32> = sums[c..].iter().map(|&v| v as f32).collect();
+    (dbeta, dgamma)
+}
+
 /// The gradient before the ReLU: `g` where the pre-activation `v·a + b` is positive (or
 /// without ReLU), else 0. A select, not a branch: the sign is unpredictable.
 #[inline(always)]
-fn before_relu(v: f32, g: f32, a: f32, b: f32, relu: bool) -> f32 {
-    if relu && v * a + b <= 0.0 { 0.0 } else { g }
+fn before_relu<const RELU: bool>(v: f32, g: f32, a: f32, b: f32) -> f32 {
+    if RELU { select(v * a + b <= 0.0, 0.0, g) } else { g }
 }
 
 /// Adds one row's `g` and `g·x̂` to the per-channel sums.
 #[inline(always)]
-fn grad_sums_row(gr: &[f32], xr: &[f32], f: &BnFrame, relu: bool, sg: &mut [f32], sgx: &mut [f32]) {
+fn grad_sums_row<const RELU: bool>(gr: &[f32], xr: &[f32], f: &BnFrame, sg: &mut [f32], sgx: &mut [f32]) {
     let n = gr.len();
     let (xr, sg, sgx) = (&xr[..n], &mut sg[..n], &mut sgx[..n]);
     let (scale, shift, mean, rstd) = (&f.scale[..n], &f.shift[..n], &f.mean[..n], &f.rstd[..n]);
     for i in 0..n {
-        let g = before_relu(xr[i], gr[i], scale[i], shift[i], relu);
+        let g = before_relu::<RELU>(xr[i], gr[i], scale[i], shift[i]);
         sg[i] += g;
         sgx[i] += g * ((xr[i] - mean[i]) * rstd[i]);
     }
@@ -245,11 +329,10 @@ fn grad_sums_row(gr: &[f32], xr: &[f32], f: &BnFrame, relu: bool, sg: &mut [f32]
 
 /// One row of `dx = γ·rstd·(g − share·(Σg + x̂·Σg·x̂))`; `sums` = (γ·rstd, Σg, Σg·x̂).
 #[inline(always)]
-fn grad_input_row(
+pub(crate) fn grad_input_row<const RELU: bool>(
     gr: &[f32],
     xr: &[f32],
     f: &BnFrame,
-    relu: bool,
     share: f32,
     sums: (&[f32], &[f32], &[f32]),
     dr: &mut [MaybeUninit<f32>],
@@ -259,7 +342,7 @@ fn grad_input_row(
     let (scale, shift, mean, rstd) = (&f.scale[..n], &f.shift[..n], &f.mean[..n], &f.rstd[..n]);
     let (coef, sg, sgx) = (&sums.0[..n], &sums.1[..n], &sums.2[..n]);
     for i in 0..n {
-        let g = before_relu(xr[i], gr[i], scale[i], shift[i], relu);
+        let g = before_relu::<RELU>(xr[i], gr[i], scale[i], shift[i]);
         let xhat = (xr[i] - mean[i]) * rstd[i];
         dr[i].write(coef[i] * (g - share * (sg[i] + xhat * sgx[i])));
     }
@@ -298,15 +381,6 @@ impl Act {
     pub fn relu_if(relu: bool) -> Self {
         if relu { Act::Relu } else { Act::None }
     }
-
-    #[inline(always)]
-    fn apply(self, v: f32) -> f32 {
-        match self {
-            Act::None => v,
-            Act::Relu => v.max(0.0),
-            Act::Leaky(s) => v.max(s * v),
-        }
-    }
 }
 
 /// `x[r] + b` per channel, then `act`.
@@ -319,20 +393,22 @@ fn bias_act_in_place(y: &mut [f32], c: usize, b: Option<&[f32]>, act: Act) {
     if b.is_none() && act == Act::None {
         return;
     }
-    y.par_chunks_mut(BLOCK_ROWS * c.max(1)).for_each(|block| {
-        for row in block.chunks_exact_mut(c) {
-            let row = &mut row[..c];
-            match b {
-                Some(b) => {
-                    let b = &b[..c];
-                    for ch in 0..c {
-                        row[ch] = act.apply(row[ch] + b[ch]);
+    with_act!(act, |f| {
+        y.par_chunks_mut(BLOCK_ROWS * c.max(1)).for_each(|block| {
+            for row in block.chunks_exact_mut(c) {
+                let row = &mut row[..c];
+                match b {
+                    Some(b) => {
+                        let b = &b[..c];
+                        for ch in 0..c {
+                            row[ch] = f(row[ch] + b[ch]);
+                        }
                     }
+                    None => row.iter_mut().for_each(|v| *v = f(*v)),
                 }
-                None => row.iter_mut().for_each(|v| *v = act.apply(*v)),
             }
-        }
-    });
+        })
+    })
 }
 
 /// `act(x·w + b)` for row-major `x` (`[m, k]`) and `w` (`[k, n]`): one GEMM into a buffer that
