@@ -1,34 +1,12 @@
 //! Resuming a training run: 2 epochs straight and 1 epoch + resume for 1 more reach the same
 //! weights bit for bit (CPU, same seed); resuming with another configuration names the field.
 
-use std::path::Path;
-
-use burn::module::{Module, ModuleVisitor, Param};
-use burn::prelude::*;
 use cmflow_nn::loss::Supervision;
-use cmflow_nn::model::{ModelKind, Network, SizePreset};
-use cmflow_nn::train::{METRICS_CSV_HEADER, TrainConfig, TrainOptions, checkpoint, train, train_with_options};
+use cmflow_nn::model::{ModelKind, SizePreset};
+use cmflow_nn::train::{METRICS_CSV_HEADER, TrainConfig, TrainOptions, train, train_with_options};
 
 mod common;
-use common::make_store;
-
-/// Every float tensor of a module (parameters and batch-norm statistics), in visiting order.
-struct Collect(Vec<Vec<f32>>);
-
-impl ModuleVisitor for Collect {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        self.0.push(param.val().into_data().try_to_vec::<f32>().unwrap());
-    }
-}
-
-fn weights(cfg: &TrainConfig, file: &Path) -> Vec<Vec<f32>> {
-    let dev = Device::flex();
-    let mut net: Network = cfg.model_config().init(cfg.seed + 1, &dev);
-    checkpoint::load(&mut net, file).unwrap();
-    let mut c = Collect(Vec::new());
-    net.visit(&mut c);
-    c.0
-}
+use common::{make_store, weights};
 
 #[test]
 fn resumed_run_reaches_the_same_weights() {

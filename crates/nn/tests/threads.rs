@@ -2,32 +2,12 @@
 //! reaches the same weights bit for bit. The fused kernels sum fixed blocks of rows in block
 //! order, and the thread that prepares the next step only builds inputs from the data.
 
-use std::path::Path;
-
-use burn::module::{Module, ModuleVisitor, Param};
-use burn::prelude::*;
 use cmflow_nn::loss::Supervision;
-use cmflow_nn::model::{Network, SizePreset};
-use cmflow_nn::train::{TrainConfig, checkpoint, train};
+use cmflow_nn::model::SizePreset;
+use cmflow_nn::train::{TrainConfig, train};
 
 mod common;
-use common::make_store;
-
-struct Collect(Vec<Vec<f32>>);
-
-impl ModuleVisitor for Collect {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        self.0.push(param.val().into_data().try_to_vec::<f32>().unwrap());
-    }
-}
-
-fn weights(cfg: &TrainConfig, file: &Path) -> Vec<Vec<f32>> {
-    let mut net: Network = cfg.model_config().init(cfg.seed + 1, &Device::flex());
-    checkpoint::load(&mut net, file).unwrap();
-    let mut c = Collect(Vec::new());
-    net.visit(&mut c);
-    c.0
-}
+use common::{make_store, weights};
 
 #[test]
 fn one_thread_and_three_train_the_same_weights() {

@@ -351,20 +351,7 @@ pub(crate) fn grad_input_row<const RELU: bool>(
 /// `out[u] = p[j[u]] − q[i[u]]` (rows of `C`), then ReLU when `relu`. Indices must be rows of
 /// `p` and `q`.
 pub fn gather_sub(p: &[f32], q: &[f32], c: usize, rows_j: &[u32], rows_i: &[u32], relu: bool) -> Vec<f32> {
-    assert_eq!(rows_j.len(), rows_i.len(), "gather_sub: index lists differ in length");
-    // SAFETY: every row `o` of every block is written in full.
-    unsafe {
-        fill_blocks(rows_j.len() * c, c, |first, out| {
-            for (u, o) in out.chunks_exact_mut(c).enumerate() {
-                let (j, i) = (rows_j[first + u] as usize, rows_i[first + u] as usize);
-                let (pr, qr, o) = (&p[j * c..(j + 1) * c], &q[i * c..(i + 1) * c], &mut o[..c]);
-                for ch in 0..c {
-                    let v = pr[ch] - qr[ch];
-                    o[ch].write(if relu { v.max(0.0) } else { v });
-                }
-            }
-        })
-    }
+    training::gather_combine(p, q, c, (rows_j, rows_i), -1.0, Act::relu_if(relu))
 }
 
 /// An activation after a product.

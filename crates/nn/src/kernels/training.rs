@@ -250,8 +250,19 @@ impl PairIndex {
 
 /// `out[u] = act(p[rows_j[u]] + sign·q[rows_i[u]])` (rows of `C`); indices must be rows of `p`
 /// and `q`. With `sign = −1` and no activation it is exactly the set conv's gather − centre.
-pub fn gather_combine(p: &[f32], q: &[f32], c: usize, pairs: &PairIndex, sign: f32, act: Act) -> Vec<f32> {
-    let (rows_j, rows_i) = (&pairs.rows_j, &pairs.rows_i);
+pub fn gather_combine(
+    p: &[f32],
+    q: &[f32],
+    c: usize,
+    (rows_j, rows_i): (&[u32], &[u32]),
+    sign: f32,
+    act: Act,
+) -> Vec<f32> {
+    assert_eq!(
+        rows_j.len(),
+        rows_i.len(),
+        "gather_combine: index lists differ in length"
+    );
     with_act!(act, |f| {
         // SAFETY: every row `o` of every block is written in full.
         unsafe {
@@ -581,7 +592,7 @@ mod tests {
         let pairs = PairIndex::slots(list.clone(), r, rows_x);
         assert_eq!(pairs.inverse_j.rows(), rows_x);
         let (p, q) = (random(rows_x * c, 12), random(r * c, 13));
-        let y = gather_combine(&p, &q, c, &pairs, 1.0, Act::Leaky(0.1));
+        let y = gather_combine(&p, &q, c, (&pairs.rows_j, &pairs.rows_i), 1.0, Act::Leaky(0.1));
         for u in 0..k * r {
             for ch in 0..c {
                 let v = p[list[u] as usize * c + ch] + q[(u % r) * c + ch];

@@ -18,7 +18,7 @@ use std::sync::Arc;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::NoCheckpointing;
 use burn::backend::autodiff::grads::Gradients;
-use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::autodiff::ops::{Backward, NodeGuard, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
@@ -55,6 +55,23 @@ macro_rules! autodiff_parts {
         }
         $t.clone().try_into_primitive::<Ad>().ok()?
     }};
+}
+
+/// Records `y` as the output of the autodiff operation `op` on `parents`, with the backward's
+/// state built only when some parent is tracked; the output as a tensor.
+fn record<const N: usize, const D: usize, B: Backward<Flex, N>>(
+    op: B,
+    parents: [NodeGuard; N],
+    y: FlexTensor,
+    state: impl FnOnce(&FlexTensor) -> B::State,
+) -> Tensor<D> {
+    match op.prepare::<NoCheckpointing>(parents).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => {
+            let state = state(&y);
+            Tensor::from_primitive::<Ad>(prep.finish(state, y))
+        }
+        OpsKind::UnTracked(prep) => Tensor::from_primitive::<Ad>(prep.finish(y)),
+    }
 }
 
 // ---- act(x·w + b) -------------------------------------------------------------------------
@@ -153,31 +170,10 @@ pub fn linear_train_flex(x: &Tensor<2>, w: &Tensor<2>, b: Option<&Tensor<1>>, ac
         dims: (m, k, n),
         act,
     };
-    let out = match ba {
-        None => match LinearBackward
-            .prepare::<NoCheckpointing>([xa.node(), wa.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                let s = state(&y);
-                prep.finish(s, y)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(y),
-        },
-        Some(ba) => match LinearBiasBackward
-            .prepare::<NoCheckpointing>([xa.node(), wa.node(), ba.node()])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                let s = state(&y);
-                prep.finish(s, y)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(y),
-        },
-    };
-    Some(Tensor::from_primitive::<Ad>(out))
+    Some(match ba {
+        None => record(LinearBackward, [xa.node(), wa.node()], y, state),
+        Some(ba) => record(LinearBiasBackward, [xa.node(), wa.node(), ba.node()], y, state),
+    })
 }
 
 // ---- act(p[rows_j] ± q[rows_i]) -----------------------------------------------------------
@@ -236,26 +232,17 @@ pub fn gather_combine_train_flex(
     let qa = autodiff_parts!(q);
     let pt = contiguous_f32(pa.primitive().clone());
     let qt = contiguous_f32(qa.primitive().clone());
-    let y = training::gather_combine(slice(&pt), slice(&qt), c, pairs, sign, act);
+    let y = training::gather_combine(slice(&pt), slice(&qt), c, (&pairs.rows_j, &pairs.rows_i), sign, act);
     let y = flex(y, vec![pairs.len(), c]);
-    let out = match GatherCombineBackward
-        .prepare::<NoCheckpointing>([pa.node(), qa.node()])
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => {
-            let state = GatherCombineState {
-                pairs: Arc::clone(pairs),
-                y: (act != Act::None).then(|| y.clone()),
-                c,
-                sign,
-                act,
-            };
-            prep.finish(state, y)
+    Some(record(GatherCombineBackward, [pa.node(), qa.node()], y, |y| {
+        GatherCombineState {
+            pairs: Arc::clone(pairs),
+            y: (act != Act::None).then(|| y.clone()),
+            c,
+            sign,
+            act,
         }
-        OpsKind::UnTracked(prep) => prep.finish(y),
-    };
-    Some(Tensor::from_primitive::<Ad>(out))
+    }))
 }
 
 /// The set conv's `p.select(0, rows_j) − q.select(0, rows_i)` of grouping `g` (see
@@ -332,24 +319,13 @@ pub fn slot_weighted_sum_train_flex(
     let xt = contiguous_f32(xa.primitive().clone());
     let y = training::slot_weighted_sum(slice(&wt), slice(&xt), c, k, r, gather.map(|p| p.rows_j.as_slice()));
     let y = flex(y, vec![r, c]);
-    let out = match SlotSumBackward
-        .prepare::<NoCheckpointing>([wa.node(), xa.node()])
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => {
-            let state = SlotSumState {
-                w: wt,
-                x: xt,
-                gather: gather.cloned(),
-                c,
-                r,
-            };
-            prep.finish(state, y)
-        }
-        OpsKind::UnTracked(prep) => prep.finish(y),
-    };
-    Some(Tensor::from_primitive::<Ad>(out))
+    Some(record(SlotSumBackward, [wa.node(), xa.node()], y, |_| SlotSumState {
+        w: wt,
+        x: xt,
+        gather: gather.cloned(),
+        c,
+        r,
+    }))
 }
 
 // ---- max over slots -------------------------------------------------------------------------
@@ -402,22 +378,11 @@ pub fn gather_max_train_flex(h: &Tensor<2>, g: &Grouping, r: usize, relu: bool) 
         max.clone()
     };
     let y = flex(y, vec![r, c]);
-    let out = match GatherMaxBackward
-        .prepare::<NoCheckpointing>([ha.node()])
-        .compute_bound()
-        .stateful()
-    {
-        OpsKind::Tracked(prep) => {
-            let state = GatherMaxState {
-                pairs: Arc::clone(pairs),
-                x: ht,
-                max: max.into(),
-                c,
-                relu,
-            };
-            prep.finish(state, y)
-        }
-        OpsKind::UnTracked(prep) => prep.finish(y),
-    };
-    Some(Tensor::from_primitive::<Ad>(out))
+    Some(record(GatherMaxBackward, [ha.node()], y, |_| GatherMaxState {
+        pairs: Arc::clone(pairs),
+        x: ht,
+        max: max.into(),
+        c,
+        relu,
+    }))
 }
