@@ -92,11 +92,11 @@ impl Backward<Flex, 3> for BnReluBackward {
     }
 }
 
-fn flex(values: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
+pub(super) fn flex(values: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, shape))
 }
 
-fn contiguous_f32(t: FlexTensor) -> FlexTensor {
+pub(super) fn contiguous_f32(t: FlexTensor) -> FlexTensor {
     if t.as_slice::<f32>().is_some() {
         t
     } else {

@@ -1,4 +1,4 @@
-//! burn-flex glue for the training-mode kernels of [`crate::kernels::training`]: three autodiff
+//! burn-flex glue for the training-mode kernels of [`crate::kernels::training`]: four autodiff
 //! operations with their own backward, each replacing a chain of burn operations that run one
 //! single-threaded pass each (`model::fused` has batch norm):
 //! - `act(x·w + b)`: the product straight into a fresh buffer, bias and activation in one pass;
@@ -24,23 +24,12 @@ use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
 use burn::tensor::DType;
 
+use super::fused::{contiguous_f32, flex};
 use super::grouping::Grouping;
 use crate::kernels::training::PairIndex;
 use crate::kernels::{self, Act, training};
 
 type Ad = Autodiff<Flex>;
-
-fn flex(values: Vec<f32>, shape: Vec<usize>) -> FlexTensor {
-    FlexTensor::from_data(TensorData::new(values, shape))
-}
-
-fn contiguous_f32(t: FlexTensor) -> FlexTensor {
-    if t.as_slice::<f32>().is_some() {
-        t
-    } else {
-        t.to_contiguous()
-    }
-}
 
 fn slice(t: &FlexTensor) -> &[f32] {
     t.as_slice::<f32>().unwrap_or_default()
