@@ -2,7 +2,6 @@
 //! factorised and the direct (unfactorised) formulation in the same run (medians).
 
 use cmflow_nn::bench::{BenchConfig, run_bench};
-use cmflow_nn::train::DeviceChoice;
 use cmflow_nn::{ModelKind, SizePreset};
 
 #[derive(clap::Args)]
@@ -27,8 +26,8 @@ pub struct Args {
     warmup: usize,
     /// cpu, or gpu (burn's wgpu backend: needs a build with `--features gpu`). The report names
     /// the device (the GPU adapter's name).
-    #[arg(long, default_value = "cpu", value_parser = ["cpu", "gpu"])]
-    device: String,
+    #[arg(long, value_enum, default_value_t)]
+    device: super::DeviceArg,
     /// Time the factorised formulation only (the direct one's fields are null in --json).
     #[arg(long)]
     factorised_only: bool,
@@ -45,11 +44,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         iters: args.iters.max(1),
         warmup: args.warmup,
         model: args.model,
-        device: if args.device == "gpu" {
-            DeviceChoice::Gpu
-        } else {
-            DeviceChoice::Cpu
-        },
+        device: args.device.into(),
         factorised_only: args.factorised_only,
     };
     let quiet = args.json;

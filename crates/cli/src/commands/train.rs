@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 
 use cmflow_nn::loss::Supervision;
-use cmflow_nn::train::{DeviceChoice, TrainConfig, TrainOptions, TrainProgress, train_with_options};
+use cmflow_nn::train::{TrainConfig, TrainOptions, TrainProgress, train_with_options};
 use cmflow_nn::{ModelKind, SizePreset};
 
 use crate::logging;
@@ -42,8 +42,8 @@ pub struct Args {
     #[arg(long)]
     seed: Option<u64>,
     /// cpu (default) or gpu (burn's wgpu backend: needs a build with `--features gpu`).
-    #[arg(long, value_parser = ["cpu", "gpu"])]
-    device: Option<String>,
+    #[arg(long, value_enum)]
+    device: Option<super::DeviceArg>,
     /// Continue the run in --out after its last finished epoch (a killed run, or more epochs
     /// with --epochs); it reaches the same weights as an uninterrupted run. A folder without a
     /// finished epoch trains from the start.
@@ -143,10 +143,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(s) = args.seed {
         cfg.seed = s;
     }
-    match args.device.as_deref() {
-        Some("gpu") => cfg.device = DeviceChoice::Gpu,
-        Some(_) => cfg.device = DeviceChoice::Cpu,
-        None => {}
+    if let Some(device) = args.device {
+        cfg.device = device.into();
     }
     let printer = EpochPrinter::new("");
     let on_progress = |event| printer.handle(event);
