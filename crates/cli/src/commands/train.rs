@@ -28,7 +28,8 @@ pub struct Args {
     /// Loss terms: none (RaFlow's self-supervised losses), o, o,l, o,c or o,l,c; gt, a fully
     /// supervised reference trained on the store's ground truth (an upper bound); or jgwtf /
     /// pointpwc, the self-supervised loss sets of Just Go with the Flow and PointPWC-Net in place
-    /// of RaFlow's (no cue; e.g. `--model raflow --supervision jgwtf`).
+    /// of RaFlow's (no cue; e.g. `--model raflow --supervision jgwtf`). Default: o,l,c for
+    /// CMFlow and CMFlow(T), none for RaFlow.
     #[arg(long)]
     supervision: Option<Supervision>,
     /// Train on this fraction (0, 1] of the train split's clips (whole clips, shuffled with the
@@ -123,7 +124,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => TrainConfig::default(),
     };
     if let Some(m) = args.model {
-        cfg.model = m;
+        cfg = cfg.with_model(m);
     }
     if let Some(s) = args.size {
         cfg.size = s;

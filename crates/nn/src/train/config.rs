@@ -116,6 +116,27 @@ pub const MAX_EPOCHS: usize = 100_000;
 pub const MAX_DENSE_ELEMENTS: u128 = 1 << 28;
 
 impl TrainConfig {
+    /// The supervision a model trains with unless told otherwise: CMFlow and CMFlow(T) all
+    /// cross-modal cues (o,l,c), RaFlow its self-supervised losses alone (`none`), the only
+    /// kind it takes.
+    pub fn default_supervision(model: ModelKind) -> Supervision {
+        match model {
+            ModelKind::Raflow => Supervision::NONE,
+            ModelKind::Cmflow | ModelKind::CmflowT => Supervision::ALL,
+        }
+    }
+
+    /// This config for `model`. A supervision left at the previous model's default becomes the
+    /// new model's (so `train --model raflow` needs no `--supervision`); one chosen otherwise
+    /// is kept (and checked by [`Self::validate`]).
+    pub fn with_model(mut self, model: ModelKind) -> Self {
+        if self.supervision == Self::default_supervision(self.model) {
+            self.supervision = Self::default_supervision(model);
+        }
+        self.model = model;
+        self
+    }
+
     pub fn model_config(&self) -> ModelConfig {
         let mut m = ModelConfig::new(self.model, self.size);
         m.raflow_official_centroid = self.compat == Compat::Official;
@@ -204,6 +225,30 @@ impl TrainConfig {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn raflow_takes_its_own_default_supervision() {
+        let cfg = super::TrainConfig::default().with_model(super::ModelKind::Raflow);
+        assert_eq!(cfg.supervision, super::Supervision::NONE);
+        assert!(cfg.validate().is_ok());
+        // Back to CMFlow: the cross-modal default again.
+        let back = cfg.with_model(super::ModelKind::Cmflow);
+        assert_eq!(back.supervision, super::Supervision::ALL);
+        // A supervision chosen on purpose is kept, and RaFlow refuses a cue by name.
+        let chosen = super::TrainConfig {
+            supervision: "o".parse().unwrap(),
+            ..Default::default()
+        }
+        .with_model(super::ModelKind::Raflow);
+        assert_eq!(chosen.supervision.to_string(), "o");
+        assert!(
+            chosen
+                .validate()
+                .unwrap_err()
+                .to_string()
+                .contains("self-supervised only")
+        );
+    }
+
     use super::*;
 
     #[test]
