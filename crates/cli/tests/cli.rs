@@ -1,12 +1,11 @@
 //! The `cmflow` binary end to end on a hand-made layout.
 
+mod common;
+
 use std::process::Command;
 
 use cmflow_samples::fixture;
-
-fn cmflow(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_cmflow")).args(args).output().unwrap()
-}
+use common::cmflow;
 
 fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
     std::fs::create_dir_all(to).unwrap();
@@ -390,6 +389,32 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
             .collect()
     };
     assert_ne!(transforms(&doppler_lines), transforms(&lines), "another ego motion");
+    // The label-free check: each pair says how its ego motion agrees with the radar's own
+    // Doppler. The Doppler ego motion, fitted to it, agrees better than the barely trained
+    // network's.
+    let median_residual = |text: &str| -> f64 {
+        // `null` where the model called no return static.
+        let mut residuals: Vec<f64> = text
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["doppler_agreement"].clone())
+            .filter(|a| !a.is_null())
+            .map(|a| {
+                let share = a["inlier_share"].as_f64().unwrap();
+                assert!((0.0..=1.0).contains(&share), "{a}");
+                a["median_residual_mps"].as_f64().unwrap()
+            })
+            .collect();
+        assert!(!residuals.is_empty(), "no pair compared: {text}");
+        residuals.sort_by(f64::total_cmp);
+        residuals[residuals.len() / 2]
+    };
+    let (network, doppler) = (median_residual(&lines), median_residual(&doppler_lines));
+    assert!(doppler < network, "Doppler ego {doppler} m/s vs network {network} m/s");
+    assert!(
+        String::from_utf8_lossy(&inferred.stdout).contains("radar's own Doppler"),
+        "{}",
+        String::from_utf8_lossy(&inferred.stdout)
+    );
     let refused = infer_doppler(&dir.path().join("infer-refused"), &[]);
     assert!(!refused.status.success());
     assert!(
@@ -399,6 +424,51 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     );
     let mounted = infer_doppler(&dir.path().join("infer-mounted"), &["--mounting", "2.5"]);
     assert!(mounted.status.success(), "{}", String::from_utf8_lossy(&mounted.stderr));
+
+    // Two clouds of any radar: here two of the log's scans read as plain float32 records
+    // (VoD's seven columns), without the log's layout or calibration.
+    let mut scans: Vec<_> = std::fs::read_dir(radar_only.join("radar/training/velodyne"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    scans.sort();
+    let two_dir = dir.path().join("infer-two");
+    let two = |pc1: &std::path::Path, columns: &str| {
+        cmflow(&[
+            "infer",
+            "--checkpoint",
+            best.to_str().unwrap(),
+            "--pc1",
+            pc1.to_str().unwrap(),
+            "--pc2",
+            scans[1].to_str().unwrap(),
+            "--columns",
+            columns,
+            "--out",
+            two_dir.to_str().unwrap(),
+        ])
+    };
+    let ran = two(&scans[0], "x,y,z,rcs,v_r,v_r_comp,time");
+    assert!(ran.status.success(), "{}", String::from_utf8_lossy(&ran.stderr));
+    let line: serde_json::Value = serde_json::from_str(
+        std::fs::read_to_string(two_dir.join("predictions.jsonl"))
+            .unwrap()
+            .trim(),
+    )
+    .unwrap();
+    let points = std::fs::metadata(&scans[0]).unwrap().len() / 28;
+    assert_eq!(line["points"].as_u64(), Some(points), "every point, unfiltered: {line}");
+    assert!(two_dir.join("pairs/00000_00001.safetensors").is_file());
+    let cut = dir.path().join("cut.bin");
+    let bytes = std::fs::read(&scans[0]).unwrap();
+    std::fs::write(&cut, &bytes[..bytes.len() - 4]).unwrap();
+    let truncated = two(&cut, "x,y,z,rcs,v_r,v_r_comp,time");
+    assert!(!truncated.status.success());
+    let stderr = String::from_utf8_lossy(&truncated.stderr);
+    assert!(
+        stderr.contains("whole number") && stderr.contains("cut.bin"),
+        "{stderr}"
+    );
 
     // The store trains with every cue (odometer, LiDAR, camera).
     let run_dir = dir.path().join("run");

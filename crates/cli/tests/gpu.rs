@@ -3,19 +3,11 @@
 //! `bench --device gpu` names the adapter. Built only with `--features gpu`; needs a wgpu
 //! adapter (CI: Mesa's lavapipe). Run with `--nocapture` to see the figures.
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn cmflow(args: &[&str]) -> Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_cmflow")).args(args).output().unwrap();
-    assert!(
-        out.status.success(),
-        "cmflow {}: {}",
-        args.join(" "),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+use std::path::Path;
+
+use common::cmflow_ok as cmflow;
 
 fn path(p: &Path) -> &str {
     p.to_str().unwrap()

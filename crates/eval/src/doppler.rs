@@ -287,9 +287,25 @@ pub fn calibrate_yaw_rate(samples: &[Sample], fit: &DopplerFitConfig) -> Result<
     })
 }
 
+/// [`calibrate_yaw_rate`] on the train split of the store at `store`, whose recorded ego motion
+/// plays the drive with the odometer (at test time only the radar is read); logs the fitted
+/// mounting.
+pub fn calibrate_yaw_rate_on_store(store: &std::path::Path) -> Result<YawCalibration, EvalError> {
+    let train = cmflow_samples::SampleStore::new(store).load_split(cmflow_vod::Split::Train, None)?;
+    let calibration = calibrate_yaw_rate(&train, &DopplerFitConfig::default())?;
+    tracing::info!(
+        "Doppler yaw-rate model from {} of {} train pairs: radar {:.3} m ahead of the no-slip point, lateral/forward {:.4}, rms yaw-rate error {:.3}°/s",
+        calibration.pairs,
+        calibration.offered,
+        calibration.model.forward_offset_m,
+        calibration.model.lateral_per_forward,
+        calibration.rms_yaw_rate_error.to_degrees()
+    );
+    Ok(calibration)
+}
+
 fn sample_transform(sample: &Sample) -> Result<Transform3, EvalError> {
-    let m: Vec<f64> = sample.radar2_from_radar1.iter().map(|&v| f64::from(v)).collect();
-    Transform3::from_row_major(&m).map_err(|source| EvalError::BadTransform {
+    Transform3::from_row_major_f32(&sample.radar2_from_radar1).map_err(|source| EvalError::BadTransform {
         frame: sample.info.id.clone(),
         field: "radar2_from_radar1",
         source,

@@ -15,9 +15,9 @@ pub struct EgoErrors {
     pub rae_deg: f64,
 }
 
-/// A transform from 16 row-major `f32` numbers.
+/// A transform from 16 row-major `f32` numbers ([`Transform3::from_row_major_f32`]).
 pub fn transform_from_f32(values: &[f32; 16]) -> Result<Transform3, TransformError> {
-    Transform3::from_row_major(&values.map(f64::from))
+    Transform3::from_row_major_f32(values)
 }
 
 /// The rotation closest to `m` (polar decomposition by SVD, with the reflection removed), so

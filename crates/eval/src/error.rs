@@ -88,4 +88,6 @@ pub enum EvalError {
     Json { path: PathBuf, source: serde_json::Error },
     #[error(transparent)]
     Io(#[from] cmflow_vod::VodError),
+    #[error("sample store: {0}")]
+    Store(#[from] cmflow_samples::SampleError),
 }

@@ -10,6 +10,7 @@
 pub mod baseline;
 pub mod demo_report;
 pub mod doppler;
+pub mod doppler_agreement;
 pub mod ego;
 mod error;
 pub mod flow;
@@ -27,9 +28,10 @@ pub mod trajectory;
 pub use baseline::{IcpConfig, IcpResult, ego_oracle, icp, icp_baseline};
 pub use demo_report::{DemoReport, DemoResults, MethodResult, render_demo_report};
 pub use doppler::{
-    DopplerEgoConfig, DopplerRotation, YawCalibration, calibrate_yaw_rate, doppler_baseline, doppler_ego_sequence,
-    doppler_prediction, sample_doppler_ego, with_doppler_ego,
+    DopplerEgoConfig, DopplerRotation, YawCalibration, calibrate_yaw_rate, calibrate_yaw_rate_on_store,
+    doppler_baseline, doppler_ego_sequence, doppler_prediction, sample_doppler_ego, with_doppler_ego,
 };
+pub use doppler_agreement::{DopplerAgreement, agreement_threshold_mps, doppler_agreement};
 pub use ego::{EgoErrors, ego_errors, ego_errors_f32};
 pub use error::EvalError;
 pub use flow::{FlowMetrics, PointErrors, ThreeWayEpe, flow_metrics, three_way_epe};

@@ -24,8 +24,7 @@ pub fn sample_points(sample: &Sample) -> Vec<[f32; 3]> {
 /// singular or non-affine matrix, as a broken prediction may give) yields NaN flows, which the
 /// evaluation rejects.
 pub fn rigid_flow_f32(points: &[[f32; 3]], t: &[f32; 16]) -> Vec<[f32; 3]> {
-    let m: Vec<f64> = t.iter().map(|&v| f64::from(v)).collect();
-    let Ok(t) = cmflow_geometry::Transform3::from_row_major(&m) else {
+    let Ok(t) = cmflow_geometry::Transform3::from_row_major_f32(t) else {
         return vec![[f32::NAN; 3]; points.len()];
     };
     let pts: Vec<cmflow_geometry::Vec3> = points

@@ -14,6 +14,20 @@ const T_975: [f64; 30] = [
     2.0452, 2.0423,
 ];
 
+/// The median of `values` (the mean of the middle two for an even count); `None` when empty.
+pub fn median(mut values: Vec<f64>) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    Some(if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        0.5 * (values[n / 2 - 1] + values[n / 2])
+    })
+}
+
 /// The two-sided 95 % quantile of Student's t with `dof` degrees of freedom (`None` for 0).
 pub fn t_quantile_975(dof: usize) -> Option<f64> {
     match dof {

@@ -3,7 +3,7 @@
 //! [`targets`] lists the readers and their seed files, [`mutate`] turns `(reader, seed, index)`
 //! into one input deterministically, [`runner`] calls the reader on each input inside
 //! `catch_unwind` with a watchdog and an allocation check. The `cmflow-fuzz` binary runs it
-//! (`cargo run --release -p cmflow-fuzz -- --inputs N`); see the README.
+//! (`cargo run --release -p cmflow-fuzz -- --inputs N`); see its README.
 
 pub mod alloc;
 pub mod mutate;

@@ -2,7 +2,7 @@
 //! readers, which take ~10 ms an input), 0 panics and 0 oversized allocations. The readers are
 //! split over several tests so that the harness runs them in parallel.
 //!
-//! The big run is `cargo run --release -p cmflow-fuzz -- --inputs N` (see the README).
+//! The big run is `cargo run --release -p cmflow-fuzz -- --inputs N` (see crates/fuzz/README.md).
 
 use std::time::Duration;
 

@@ -79,6 +79,12 @@ impl Transform3 {
         Self::from_matrix(Mat4::from_row_slice(values))
     }
 
+    /// [`Self::from_row_major`] of 16 `f32` numbers (how samples and predictions store a
+    /// transform), widened to `f64` first.
+    pub fn from_row_major_f32(values: &[f32; 16]) -> Result<Self, TransformError> {
+        Self::from_row_major(&values.map(f64::from))
+    }
+
     /// Builds from the 12 numbers of a KITTI `3×4` matrix line (row-major), adding `[0 0 0 1]`.
     pub fn from_row_major_3x4(values: &[f64]) -> Result<Self, TransformError> {
         if values.len() != 12 {

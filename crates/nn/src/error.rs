@@ -30,4 +30,12 @@ pub enum NnError {
     EmptySplit(String),
     #[error("no GPU device: {0}")]
     Device(String),
+    #[error("{path}: {message}")]
+    Input { path: PathBuf, message: String },
+    #[error("inference on frames {pair}: {source}")]
+    Pair { pair: String, source: Box<NnError> },
+    #[error(transparent)]
+    Vod(#[from] cmflow_vod::VodError),
+    #[error(transparent)]
+    Eval(#[from] cmflow_eval::EvalError),
 }

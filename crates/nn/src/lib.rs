@@ -11,7 +11,6 @@ pub(crate) mod metrics;
 pub mod model;
 pub(crate) mod neighbors;
 pub mod scoring;
-pub mod sequence;
 pub mod train;
 
 pub use burn::prelude::Device;

@@ -4,10 +4,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use cmflow_eval::YawCalibration;
 use cmflow_eval::{DopplerEgoConfig, FrameMetrics, GraphPriorConfig, IcpConfig, Prediction, Summary};
-use cmflow_samples::{Sample, SampleStore};
-use cmflow_vod::Split;
+use cmflow_samples::Sample;
 
 use crate::error::NnError;
 use crate::infer::load_trained;
@@ -142,23 +140,6 @@ pub fn score(method: &Method, samples: &[Sample], tick: &dyn Fn()) -> Result<Sco
     })
 }
 
-/// Calibrates the radar's yaw-rate model once on the store's train split, whose recorded ego
-/// motion plays the drive with the odometer (at test time only the radar is read), and logs
-/// the fitted mounting.
-pub fn calibrate_doppler_on_store(store: &Path) -> Result<YawCalibration, ScoreError> {
-    let train = SampleStore::new(store).load_split(Split::Train, None)?;
-    let calibration = cmflow_eval::calibrate_yaw_rate(&train, &cmflow_geometry::DopplerFitConfig::default())?;
-    tracing::info!(
-        "Doppler yaw-rate model from {} of {} train pairs: radar {:.3} m ahead of the no-slip point, lateral/forward {:.4}, rms yaw-rate error {:.3}°/s",
-        calibration.pairs,
-        calibration.offered,
-        calibration.model.forward_offset_m,
-        calibration.model.lateral_per_forward,
-        calibration.rms_yaw_rate_error.to_degrees()
-    );
-    Ok(calibration)
-}
-
 impl Method {
     /// The Doppler settings this method uses, if any.
     fn doppler_mut(&mut self) -> Option<&mut DopplerEgoConfig> {
@@ -172,7 +153,7 @@ impl Method {
     /// Fills in the radar's mounting where the method's Doppler rotation needs it, calibrated
     /// on `store`'s train split; a method without Doppler is returned as it is.
     pub fn calibrated_on(self, store: &Path) -> Result<Self, ScoreError> {
-        self.calibrated_with(|| calibrate_doppler_on_store(store).map(|c| c.model))
+        self.calibrated_with(|| Ok(cmflow_eval::calibrate_yaw_rate_on_store(store)?.model))
     }
 
     /// [`Self::calibrated_on`] with the mounting from `mounting`, called only when it is
@@ -210,7 +191,7 @@ fn replace_ego_by_doppler(samples: &[Sample], network: Vec<Prediction>, config: 
 }
 
 /// Full clouds, batch 1, frame after frame on the CPU; CMFlow(T)'s GRU state is restarted as
-/// in training ([`crate::sequence::HiddenSchedule`]).
+/// in training ([`crate::model::HiddenSchedule`]).
 fn predict_with_model(
     run: &Path,
     checkpoint: Option<&Path>,

@@ -3,7 +3,7 @@ use std::path::PathBuf;
 use serde::{Deserialize, Serialize};
 
 use cmflow_optflow::FlowParams;
-use cmflow_supervision::{Compat, DopplerCheckParams, StationaryTrackParams};
+use cmflow_supervision::{Compat, DopplerCheckParams, MotionLabelParams, StationaryTrackParams};
 use cmflow_tracker::{DetectorConfig, TrackerConfig};
 
 /// Every rule of sample preparation that a user may change, with SPEC's values as defaults.
@@ -51,8 +51,8 @@ impl Default for PrepareConfig {
             compat: Compat::Fixed,
             z_min: -3.0,
             z_max: 3.0,
-            moving_threshold: 0.05,
-            max_box_flow: 3.0,
+            moving_threshold: cmflow_supervision::MOVING_THRESHOLD_M,
+            max_box_flow: cmflow_supervision::MAX_BOX_FLOW_M,
             default_dt: 0.1,
             label_dir: None,
             image_size: None,
@@ -66,6 +66,15 @@ impl Default for PrepareConfig {
 }
 
 impl PrepareConfig {
+    /// The pseudo-label thresholds that go with this store: S^l takes the ground truth's moving
+    /// threshold (SPEC §9 item 14), so a store prepared with another threshold trains with it.
+    pub fn motion_label_params(&self) -> MotionLabelParams {
+        MotionLabelParams {
+            lidar_threshold: self.moving_threshold,
+            ..MotionLabelParams::default()
+        }
+    }
+
     /// Checks the numbers for sense.
     pub fn validate(&self) -> Result<(), String> {
         let finite = [

@@ -40,6 +40,17 @@ pub struct LabelledBoxes {
     pub radar_from_lidar_rotation: Mat3,
 }
 
+impl LabelledBoxes {
+    /// The view that [`cmflow_supervision::box_flow`] takes.
+    pub fn frame_boxes(&self) -> cmflow_supervision::FrameBoxes<'_> {
+        cmflow_supervision::FrameBoxes {
+            labels: &self.labels,
+            radar_from_camera: self.radar_from_camera,
+            radar_from_lidar_rotation: self.radar_from_lidar_rotation,
+        }
+    }
+}
+
 /// Keeps the points that project inside the image (rounded pixel, SPEC §1.2) and lie within
 /// the height band; returns `x y z RCS v_r`.
 pub fn filter_radar_points(

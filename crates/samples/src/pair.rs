@@ -2,7 +2,7 @@
 
 use cmflow_geometry::{Transform3, Vec3};
 use cmflow_supervision::camera::camera_cue;
-use cmflow_supervision::{BoxFlow, BoxFlowStats, Compat, FrameBoxes, box_flow, doppler_check, ground_truth};
+use cmflow_supervision::{BoxFlow, BoxFlowStats, Compat, GroundTruth, box_flow, doppler_check, ground_truth};
 use cmflow_vod::FlowField;
 
 use crate::frame::{LabelledBoxes, RadarFrame};
@@ -41,14 +41,9 @@ pub fn build_sample(
         f2.points.clone(),
         radar2_from_radar1.to_row_major().map(|v| v as f32),
     );
-    let centre = config.compat.box_centre();
-    let pair_flow = |b1: &LabelledBoxes, b2: &LabelledBoxes| {
-        box_flow(&xyz, &frame_boxes(b1), &frame_boxes(b2), centre, config.max_box_flow)
-    };
     let mut gt_stats = none;
     if let (Some(a1), Some(a2)) = (&f1.annotations, &f2.annotations) {
-        let (boxes, stats) = pair_flow(a1, a2);
-        let gt = ground_truth(&xyz, &radar2_from_radar1, &boxes, config.moving_threshold);
+        let (gt, boxes, stats) = annotated_truth(&xyz, &radar2_from_radar1, a1, a2, config);
         sample.gt_flow = Some(gt.flow.iter().map(to_f32).collect());
         sample.gt_static = Some(gt.is_static.iter().map(|s| u8::from(*s)).collect());
         sample.gt_fg = Some(boxes.foreground.iter().map(|f| u8::from(*f)).collect());
@@ -56,7 +51,7 @@ pub fn build_sample(
     }
     let mut track_stats = none;
     if let (Some(t1), Some(t2)) = (&f1.tracks, &f2.tracks) {
-        let (mut boxes, mut stats) = pair_flow(t1, t2);
+        let (mut boxes, mut stats) = pair_box_flow(&xyz, t1, t2, config);
         if config.compat == Compat::Fixed {
             let v_r: Vec<f64> = f1.points.iter().map(|p| f64::from(p[4])).collect();
             stats.doppler_overruled =
@@ -80,12 +75,29 @@ fn store_tracks(sample: &mut Sample, boxes: &BoxFlow) {
     sample.fg_score = Some(boxes.score.iter().map(|s| *s as f32).collect());
 }
 
-fn frame_boxes(b: &LabelledBoxes) -> FrameBoxes<'_> {
-    FrameBoxes {
-        labels: &b.labels,
-        radar_from_camera: b.radar_from_camera,
-        radar_from_lidar_rotation: b.radar_from_lidar_rotation,
-    }
+/// SPEC §1.4's box flow of the frame-1 points `xyz` between two frames' boxes.
+fn pair_box_flow(
+    xyz: &[Vec3],
+    b1: &LabelledBoxes,
+    b2: &LabelledBoxes,
+    config: &PrepareConfig,
+) -> (BoxFlow, BoxFlowStats) {
+    let centre = config.compat.box_centre();
+    box_flow(xyz, &b1.frame_boxes(), &b2.frame_boxes(), centre, config.max_box_flow)
+}
+
+/// The ground truth of §1.5 from two frames' annotations: the one definition `prepare` writes
+/// and `radar-stats` counts. Also returns the box flow and its statistics.
+pub(crate) fn annotated_truth(
+    xyz: &[Vec3],
+    radar2_from_radar1: &Transform3,
+    a1: &LabelledBoxes,
+    a2: &LabelledBoxes,
+    config: &PrepareConfig,
+) -> (GroundTruth, BoxFlow, BoxFlowStats) {
+    let (boxes, stats) = pair_box_flow(xyz, a1, a2, config);
+    let gt = ground_truth(xyz, radar2_from_radar1, &boxes, config.moving_threshold);
+    (gt, boxes, stats)
 }
 
 fn to_f32(v: &Vec3) -> [f32; 3] {

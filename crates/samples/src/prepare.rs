@@ -8,7 +8,7 @@ use rayon::prelude::*;
 use cmflow_supervision::camera::{CameraError, FlowSource, pair_flow};
 use cmflow_supervision::lidar::{LidarError, TrackSource, clip_tracks};
 use cmflow_supervision::tracking_quality::{TrackingQuality, tracking_quality};
-use cmflow_supervision::{BoxFlowStats, Compat, MotionLabelParams, freeze_stationary_tracks};
+use cmflow_supervision::{BoxFlowStats, Compat, freeze_stationary_tracks};
 use cmflow_vod::{
     ClipRange, ClipSet, FlowField, FrameId, ObjectLabel, Split, VodError, VodLayout, frame_name, read_clip_poses,
     read_labels, read_timestamps,
@@ -228,14 +228,12 @@ fn train_quality(
         .filter(|e| e.moving.is_some())
         .map(|e| Sample::read(&store.split_dir(Split::Train).join(&e.file)))
         .collect::<Result<Vec<_>, _>>()?;
-    let params = MotionLabelParams {
-        lidar_threshold: config.moving_threshold,
-        ..MotionLabelParams::default()
-    };
-    Ok(pseudo_label_quality(&samples, &params).map(|mut q| {
-        q.tracking = tracking;
-        q
-    }))
+    Ok(
+        pseudo_label_quality(&samples, &config.motion_label_params()).map(|mut q| {
+            q.tracking = tracking;
+            q
+        }),
+    )
 }
 
 /// Writes the resolved configuration next to the store, or checks that an existing store was

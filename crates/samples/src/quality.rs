@@ -102,8 +102,7 @@ pub fn pseudo_label_quality<'a>(
         let (Some(gt_static), Some(gt_flow)) = (&s.gt_static, &s.gt_flow) else {
             continue;
         };
-        let t: Vec<f64> = s.radar2_from_radar1.iter().map(|v| f64::from(*v)).collect();
-        let Ok(t) = Transform3::from_row_major(&t) else {
+        let Ok(t) = Transform3::from_row_major_f32(&s.radar2_from_radar1) else {
             continue;
         };
         q.samples += 1;

@@ -28,9 +28,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use cmflow_geometry::{
-    BoxCentre, Calibration, DopplerFitConfig, OrientedBox, Transform3, Vec3, fit_ego_velocity, rigid_flow,
-};
+use cmflow_geometry::{BoxCentre, Calibration, DopplerFitConfig, OrientedBox, Transform3, Vec3, fit_ego_velocity};
 use cmflow_supervision::radial_velocity_static;
 use cmflow_vod::{
     ClipSet, FrameId, ObjectClass, ObjectLabel, RadarPoint, Split, VodError, VodLayout, read_calib, read_labels,
@@ -39,7 +37,8 @@ use cmflow_vod::{
 use serde::{Deserialize, Serialize};
 
 use crate::PrepareConfig;
-use crate::frame::{frame_image_size, keeps_radar_point, place_boxes};
+use crate::frame::{LabelledBoxes, frame_image_size, keeps_radar_point, place_boxes};
+use crate::pair::annotated_truth;
 
 /// The thresholds of the statistics (the definitions by default).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -162,8 +161,8 @@ struct StatFrame {
     points: Vec<RadarPoint>,
     /// Depth of each point in the (rectified) camera frame.
     depth: Vec<f64>,
-    /// Annotated boxes in radar coordinates (with their labels), `None` without a label file.
-    boxes: Option<Vec<(ObjectLabel, OrientedBox)>>,
+    /// The frame's annotations, `None` without a label file.
+    boxes: Option<StatBoxes>,
     odom_from_radar: Option<Transform3>,
     time: Option<f64>,
 }
@@ -198,7 +197,7 @@ pub fn radar_stats(req: &RadarStatsRequest) -> Result<RadarStats, RadarStatsErro
             if let Some((f1, first)) = &previous
                 && *f1 + 1 == frame
             {
-                acc.add_pair(first, &current, &req.params, req.prepare.default_dt);
+                acc.add_pair(first, &current, &req.params, &req.prepare);
             }
             previous = Some((frame, current));
         }
@@ -301,18 +300,25 @@ fn load_stat_frame(
     })
 }
 
-/// The frame's boxes (not `DontCare`) in radar coordinates, grown by `margin` on each side.
+/// A frame's annotations: as placed for the box motion (exactly as `prepare` places them), and
+/// as grown boxes for the in-box shares.
+struct StatBoxes {
+    placed: LabelledBoxes,
+    /// The boxes (not `DontCare`) in radar coordinates, grown by the margin on each side.
+    grown: Vec<OrientedBox>,
+}
+
 fn radar_boxes(
     layout: &VodLayout,
     frame: FrameId,
     radar: &Calibration,
     labels: Vec<ObjectLabel>,
     margin: f64,
-) -> Result<Vec<(ObjectLabel, OrientedBox)>, VodError> {
+) -> Result<StatBoxes, VodError> {
     let placed = place_boxes(layout, frame, radar, labels)?;
-    Ok(placed
+    let grown = placed
         .labels
-        .into_iter()
+        .iter()
         .filter(|l| l.class != ObjectClass::DontCare)
         .map(|l| {
             let mut b = OrientedBox::from_camera_label(
@@ -322,9 +328,10 @@ fn radar_boxes(
                 BoxCentre::BottomCentre,
             );
             b.extent += Vec3::repeat(2.0 * margin);
-            (l, b)
+            b
         })
-        .collect())
+        .collect();
+    Ok(StatBoxes { placed, grown })
 }
 
 impl StatFrame {
@@ -382,7 +389,7 @@ impl Accumulator {
                 self.static_doppler.push(f64::from(p.v_r_compensated));
             }
             self.doppler_points += 1;
-            if boxes.iter().any(|(_, b)| b.contains(&xyz(p))) {
+            if boxes.grown.iter().any(|b| b.contains(&xyz(p))) {
                 self.in_box += 1;
                 self.in_box_large += usize::from(large);
             } else {
@@ -419,7 +426,7 @@ impl Accumulator {
     }
 
     /// Truth from the box motion between two consecutive annotated frames (SPEC §1.5).
-    fn add_pair(&mut self, first: &StatFrame, second: &StatFrame, params: &RadarStatsParams, default_dt: f64) {
+    fn add_pair(&mut self, first: &StatFrame, second: &StatFrame, params: &RadarStatsParams, config: &PrepareConfig) {
         let (Some(boxes1), Some(boxes2), Some(pose1), Some(pose2)) = (
             &first.boxes,
             &second.boxes,
@@ -434,15 +441,11 @@ impl Accumulator {
             return;
         }
         let xyz1: Vec<Vec3> = near.iter().map(|p| xyz(p)).collect();
-        let rigid = rigid_flow(&xyz1, &radar2_from_radar1);
-        let moving: Vec<bool> = xyz1
-            .iter()
-            .zip(&rigid)
-            .map(|(p, f_r)| box_moves(p, f_r, boxes1, boxes2))
-            .collect();
+        let (truth, _, _) = annotated_truth(&xyz1, &radar2_from_radar1, &boxes1.placed, &boxes2.placed, config);
+        let moving: Vec<bool> = truth.is_static.iter().map(|s| !s).collect();
         let dt = match (first.time, second.time) {
             (Some(a), Some(b)) if b > a => b - a,
-            _ => default_dt,
+            _ => config.default_dt,
         };
         let v_r: Vec<f64> = near.iter().map(|p| f64::from(p.v_r)).collect();
         let sv_static = radial_velocity_static(&xyz1, &v_r, &radar2_from_radar1, dt, params.doppler_threshold_mps);
@@ -488,32 +491,6 @@ impl Accumulator {
         }
     }
 }
-
-/// True when a box that holds `p` in frame 1 and whose track id recurs in frame 2 moves `p`
-/// more than 0.05 m beyond the ego motion's `rigid` flow (the last such box counts, as in
-/// `box_flow`).
-fn box_moves(
-    p: &Vec3,
-    rigid: &Vec3,
-    boxes1: &[(ObjectLabel, OrientedBox)],
-    boxes2: &[(ObjectLabel, OrientedBox)],
-) -> bool {
-    let mut moving = false;
-    for (label, b1) in boxes1.iter().filter(|(_, b)| b.contains(p)) {
-        let Some((_, b2)) = boxes2.iter().find(|(l, _)| l.track_id == label.track_id) else {
-            continue;
-        };
-        let (Ok(pose1), Ok(pose2)) = (b1.pose(), b2.pose()) else {
-            continue;
-        };
-        let flow = (pose2 * pose1.inverse()).apply(p) - p;
-        moving = (flow - rigid).norm() > MOVING_THRESHOLD_M;
-    }
-    moving
-}
-
-/// SPEC §1.5's moving threshold, metres per frame pair.
-const MOVING_THRESHOLD_M: f64 = 0.05;
 
 /// 1.4826 · median absolute deviation from the median (σ for Gaussian data).
 fn robust_sigma(mut values: Vec<f64>) -> Option<f64> {

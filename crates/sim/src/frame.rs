@@ -1,16 +1,17 @@
 //! Simulating one frame: the scene at its instant, the three sensors, the labels, the
 //! recorded pose, the ground truth, and the statistics that `--stats` reports.
 
-use cmflow_geometry::{OrientedBox, Transform3, Vec3};
+use cmflow_geometry::{BoxCentre, Transform3, Vec3};
+use cmflow_supervision::{FrameBoxes, MAX_BOX_FLOW_M, MOVING_THRESHOLD_M, box_flow, moves_beyond_rigid};
 use cmflow_vod::{FramePoses, LidarPoint, ObjectLabel, RadarPoint};
 
 use crate::agents::Agent;
 use crate::camera::{CameraImage, render};
 use crate::config::SimConfig;
 use crate::gt::{FrameMeta, ObjectGt, PointGt};
-use crate::labels::{AnnotatedBox, label_box_in_radar};
+use crate::labels::AnnotatedBox;
 use crate::poses::map_and_utm_from_odom;
-use crate::radar::{MOVING_THRESHOLD_M, RadarFrame, scan as radar_scan};
+use crate::radar::{RadarFrame, scan as radar_scan};
 use crate::rig::Rig;
 use crate::rng::{Stream, stream};
 use crate::world::ClipWorld;
@@ -233,7 +234,8 @@ pub fn simulate_frame(world: &ClipWorld, k: usize, cfg: &SimConfig, rig: &Rig) -
 }
 
 /// The moving mask and in-box flow that `prepare` derives from the labels of two frames and
-/// the recorded poses (SPEC §1.4–1.5, `compat = "fixed"`), per point.
+/// the recorded poses (SPEC §1.4–1.5, `compat = "fixed"`), per point: the same box flow and
+/// moving rule, called on the simulator's own placement of the boxes.
 fn box_derived_mask(
     points: &[RadarPoint],
     labels1: &[ObjectLabel],
@@ -245,26 +247,26 @@ fn box_derived_mask(
         .iter()
         .map(|p| Vec3::new(f64::from(p.x), f64::from(p.y), f64::from(p.z)))
         .collect();
-    let mut out = vec![(false, None); pts.len()];
-    for l1 in labels1 {
-        let Some(l2) = labels2.iter().find(|l| l.track_id == l1.track_id) else {
-            continue;
-        };
-        let b1: OrientedBox = label_box_in_radar(l1, rig);
-        let b2 = label_box_in_radar(l2, rig);
-        let (Ok(t1), Ok(t2)) = (b1.pose(), b2.pose()) else {
-            continue;
-        };
-        let motion = t2.compose(&t1.inverse());
-        let inside: Vec<usize> = (0..pts.len()).filter(|&i| b1.contains(&pts[i])).collect();
-        let flows: Vec<Vec3> = inside.iter().map(|&i| motion.apply(&pts[i]) - pts[i]).collect();
-        if flows.iter().any(|f| f.norm() >= 3.0) {
-            continue;
-        }
-        for (&i, f) in inside.iter().zip(flows) {
-            let rigid = recorded_t.apply(&pts[i]) - pts[i];
-            out[i] = ((f - rigid).norm() > MOVING_THRESHOLD_M, Some(f));
-        }
-    }
-    out
+    let frame_boxes = |labels| FrameBoxes {
+        labels,
+        radar_from_camera: rig.radar_calib.sensor_from_rect(),
+        radar_from_lidar_rotation: rig.radar_from_lidar_rotation,
+    };
+    let (boxes, _) = box_flow(
+        &pts,
+        &frame_boxes(labels1),
+        &frame_boxes(labels2),
+        BoxCentre::BottomCentre,
+        MAX_BOX_FLOW_M,
+    );
+    pts.iter()
+        .zip(boxes.foreground.iter().zip(&boxes.flow))
+        .map(|(p, (&fg, f))| {
+            let rigid = recorded_t.apply(p) - p;
+            (
+                fg && moves_beyond_rigid(f, &rigid, MOVING_THRESHOLD_M),
+                fg.then_some(*f),
+            )
+        })
+        .collect()
 }

@@ -6,7 +6,7 @@
 //! with the radar calibration reproduces the true box in radar coordinates exactly, through
 //! the real (slightly non-orthogonal) extrinsics.
 
-use cmflow_geometry::{BoxCentre, OrientedBox, Transform3, Vec3};
+use cmflow_geometry::{OrientedBox, Transform3, Vec3};
 use cmflow_vod::ObjectLabel;
 
 use crate::agents::{Agent, AgentClass};
@@ -110,12 +110,13 @@ impl AnnotatedBox {
 }
 
 /// A label converted back into a radar-frame box exactly as `prepare` does.
+#[cfg(test)]
 pub fn label_box_in_radar(label: &ObjectLabel, rig: &Rig) -> OrientedBox {
     OrientedBox::from_camera_label(
         &label.camera_box(),
         &rig.radar_calib.sensor_from_rect(),
         &rig.radar_from_lidar_rotation,
-        BoxCentre::BottomCentre,
+        cmflow_geometry::BoxCentre::BottomCentre,
     )
 }
 

@@ -151,3 +151,39 @@ pub fn simulate(
     tracing::info!("simulated {} frames into {}", total, out.display());
     Ok(summary)
 }
+
+/// Marks a finished simulation with the config that made it ([`simulate_once`]).
+pub const DONE_MARKER: &str = "simulation-complete.toml";
+/// The [`SimSummary`] of a finished simulation, beside its marker.
+pub const SUMMARY_FILE: &str = "sim_summary.json";
+
+/// The finished simulation of `config` in `out`: its marker holds the same config and its
+/// summary reads back. `None` for anything else (another config, an interrupted run).
+pub fn finished_simulation(config: &SimConfig, out: &Path) -> Option<SimSummary> {
+    let marker = std::fs::read_to_string(out.join(DONE_MARKER)).ok()?;
+    if marker != config.to_toml() {
+        return None;
+    }
+    serde_json::from_str(&std::fs::read_to_string(out.join(SUMMARY_FILE)).ok()?).ok()
+}
+
+/// [`simulate`] unless `out` already holds the finished simulation of `config`
+/// ([`finished_simulation`]; `true` = reused). The marker is written last, so an interrupted
+/// run is simulated again.
+pub fn simulate_once(
+    config: &SimConfig,
+    out: &Path,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<(SimSummary, bool), SimError> {
+    if let Some(summary) = finished_simulation(config, out) {
+        return Ok((summary, true));
+    }
+    let summary = simulate(config, out, progress)?;
+    let json = serde_json::to_string_pretty(&summary).map_err(|e| SimError::GtFormat {
+        path: out.join(SUMMARY_FILE),
+        message: e.to_string(),
+    })?;
+    cmflow_vod::write_atomic(&out.join(SUMMARY_FILE), json.as_bytes())?;
+    cmflow_vod::write_atomic(&out.join(DONE_MARKER), config.to_toml().as_bytes())?;
+    Ok((summary, false))
+}

@@ -10,6 +10,7 @@
 use std::collections::HashMap;
 
 use cmflow_geometry::{Transform3, Vec3};
+use cmflow_supervision::{MOVING_THRESHOLD_M, moves_beyond_rigid};
 use cmflow_vod::RadarPoint;
 use rand::Rng;
 
@@ -50,8 +51,6 @@ const CELL_ELEVATION_DEG: f64 = 2.5;
 const CELL_RANGE_M: f64 = 0.35;
 /// Most range cells one probing ray's footprint may cover.
 const MAX_CELLS_PER_RAY: f64 = 40.0;
-/// Object displacement beyond which a point counts as moving (SPEC §1.5), metres per frame.
-pub const MOVING_THRESHOLD_M: f64 = 0.05;
 
 struct Detection {
     point: Vec3,
@@ -237,7 +236,7 @@ fn measure(f: &RadarFrame, det: &Detection, rng: &mut impl Rng) -> (RadarPoint, 
     let p_world = f.world_from_radar.apply(&p);
     let next = f.snap.point_next(det.owner, &p_world);
     let flow = f.radar_next_from_world.apply(&next) - p;
-    let moving = (flow - (f.radar2_from_radar1.apply(&p) - p)).norm() > MOVING_THRESHOLD_M;
+    let moving = moves_beyond_rigid(&flow, &(f.radar2_from_radar1.apply(&p) - p), MOVING_THRESHOLD_M);
     let object_id = match det.owner {
         Owner::Static => -1,
         Owner::Agent(k) => f.track_ids[k as usize] as i32,

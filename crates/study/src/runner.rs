@@ -13,7 +13,7 @@ use std::time::Instant;
 use cmflow_eval::{Summary, TrajectoryMetrics};
 use cmflow_nn::loss::doppler_cue::YawRateModel;
 use cmflow_nn::scoring::{Method, score};
-use cmflow_nn::train::{TrainProgress, train_or_resume};
+use cmflow_nn::train::{TrainProgress, train_once};
 use cmflow_samples::{Sample, SampleStore};
 use cmflow_vod::Split;
 use serde::{Deserialize, Serialize};
@@ -368,7 +368,7 @@ fn run_one(
                     event,
                 })
             };
-            let report = train_or_resume(&cfg, &plan.store, &run, &on_train).map_err(|e| StudyError::Train {
+            let (report, _reused) = train_once(&cfg, &plan.store, &run, &on_train).map_err(|e| StudyError::Train {
                 run: run.clone(),
                 message: e.to_string(),
             })?;
@@ -391,7 +391,7 @@ fn run_one(
             match *cached {
                 Some(model) => Ok(model),
                 None => {
-                    let model = cmflow_nn::scoring::calibrate_doppler_on_store(&plan.store)?.model;
+                    let model = cmflow_eval::calibrate_yaw_rate_on_store(&plan.store)?.model;
                     *cached = Some(model);
                     Ok(model)
                 }

@@ -2,30 +2,12 @@
 //! and a baseline. A study interrupted between runs and inside a training ends, when rerun,
 //! with exactly the numbers of an uninterrupted one.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use cmflow_nn::train::{TrainConfig, read_metrics_log, train};
-use cmflow_samples::{PrepareConfig, PrepareOptions, prepare};
-use cmflow_sim::{Preset, SimConfig, simulate};
 use cmflow_study::{Plan, PlanFile, Recipe, ResultRow, StudyOptions, render_study_report, run_dir, run_study};
-use cmflow_vod::{ClipSet, Split};
-
-fn make_store(dir: &Path) -> PathBuf {
-    let sim = dir.join("sim");
-    simulate(&SimConfig::preset(Preset::Tiny, 5), &sim, &|_, _| {}).unwrap();
-    let store = dir.join("store");
-    let options = PrepareOptions {
-        root: sim.clone(),
-        store: store.clone(),
-        splits: Split::ALL.to_vec(),
-        clips: ClipSet::read(&sim.join(cmflow_sim::SPLIT_FILE)).unwrap(),
-        tracks: None,
-        flow: None,
-        config: PrepareConfig::default(),
-    };
-    prepare(&options, &|_| {}).unwrap();
-    store
-}
+use cmflow_testkit::tiny_store as make_store;
+use cmflow_vod::Split;
 
 fn smoke_plan(store: &Path) -> Plan {
     let text = format!(

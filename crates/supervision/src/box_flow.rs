@@ -25,6 +25,10 @@ impl FrameBoxes<'_> {
     }
 }
 
+/// SPEC §1.4's sanity gate: a box whose in-box flow reaches this length (m) in any point is
+/// skipped (the default of `max_flow`).
+pub const MAX_BOX_FLOW_M: f64 = 3.0;
+
 /// Per-point box flow of frame-1 points.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BoxFlow {

@@ -2,7 +2,7 @@
 
 use cmflow_geometry::{Transform3, Vec3, rigid_flow};
 
-use crate::BoxFlow;
+use crate::{BoxFlow, moves_beyond_rigid};
 
 /// Ground truth of one frame pair, per frame-1 point.
 #[derive(Clone, Debug, PartialEq)]
@@ -21,8 +21,8 @@ impl GroundTruth {
 }
 
 /// A foreground point is moving when its box flow differs from the rigid flow by more than
-/// `moving_threshold` metres (0.05 m, i.e. 0.5 m/s at 10 Hz); moving points take the box flow,
-/// all others the rigid flow.
+/// `moving_threshold` metres ([`crate::MOVING_THRESHOLD_M`] by default, the rule of
+/// [`moves_beyond_rigid`]); moving points take the box flow, all others the rigid flow.
 pub fn ground_truth(
     points: &[Vec3],
     radar2_from_radar1: &Transform3,
@@ -33,7 +33,7 @@ pub fn ground_truth(
     let mut flow = Vec::with_capacity(points.len());
     let mut is_static = Vec::with_capacity(points.len());
     for (i, f_r) in rigid.into_iter().enumerate() {
-        let moving = boxes.foreground[i] && (boxes.flow[i] - f_r).norm() > moving_threshold;
+        let moving = boxes.foreground[i] && moves_beyond_rigid(&boxes.flow[i], &f_r, moving_threshold);
         flow.push(if moving { boxes.flow[i] } else { f_r });
         is_static.push(!moving);
     }

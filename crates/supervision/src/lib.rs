@@ -19,10 +19,11 @@ mod doppler;
 mod ground_truth;
 pub mod lidar;
 mod motion_labels;
+mod moving;
 mod stationary;
 pub mod tracking_quality;
 
-pub use box_flow::{BoxFlow, BoxFlowStats, FrameBoxes, box_flow};
+pub use box_flow::{BoxFlow, BoxFlowStats, FrameBoxes, MAX_BOX_FLOW_M, box_flow};
 pub use cmflow_geometry::rigid_flow;
 pub use compat::Compat;
 pub use doppler::{DopplerCheckParams, doppler_check};
@@ -31,6 +32,7 @@ pub use motion_labels::{
     MotionLabelParams, MotionLabels, doppler_velocity_static, ego_radial_velocity, fuse_with_lidar, lidar_moving,
     motion_labels, radial_velocity_static,
 };
+pub use moving::{MOVING_THRESHOLD_M, moves_beyond_rigid};
 pub use stationary::{StationaryTrackParams, freeze_stationary_tracks};
 
 #[cfg(test)]

@@ -4,12 +4,12 @@
 //! - **S^v** (odometer): a point is static when its radial velocity agrees with the one the ego
 //!   motion induces, with a bias-compensated threshold: `res_i − mean(res) < 0.3 m/s`;
 //! - **S^l** (LiDAR): a foreground point (inside a tracked box) moves when its box flow differs
-//!   from the rigid flow by at least 0.05 m;
+//!   from the rigid flow by more than 0.05 m (the moving rule of [`crate::moves_beyond_rigid`]);
 //! - **S** (fused): moving when S^l or S^v says moving.
 
 use cmflow_geometry::{Transform3, Vec3};
 
-use crate::rigid_flow;
+use crate::{MOVING_THRESHOLD_M, moves_beyond_rigid, rigid_flow};
 
 /// Thresholds of the pseudo labels (SPEC's values by default).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -24,7 +24,7 @@ impl Default for MotionLabelParams {
     fn default() -> Self {
         Self {
             radial_velocity_threshold: 0.3,
-            lidar_threshold: 0.05,
+            lidar_threshold: MOVING_THRESHOLD_M,
         }
     }
 }
@@ -98,7 +98,9 @@ pub fn doppler_velocity_static(points: &[Vec3], v_r: &[f64], sensor_velocity: &V
     static_by_residual(&residuals, threshold)
 }
 
-/// S^l: moving where the point is foreground and `‖f_r − f_box‖ ≥ threshold`.
+/// S^l: moving where the point is foreground and its box flow moves beyond the rigid flow
+/// ([`moves_beyond_rigid`]: `‖f_box − f_r‖ > threshold`; the official code's `≥` differs only
+/// on a set of measure zero).
 pub fn lidar_moving(
     points: &[Vec3],
     radar2_from_radar1: &Transform3,
@@ -109,7 +111,7 @@ pub fn lidar_moving(
     rigid_flow(points, radar2_from_radar1)
         .iter()
         .zip(foreground.iter().zip(box_flow))
-        .map(|(f_r, (fg, f_box))| *fg && (f_r - f_box).norm() >= threshold)
+        .map(|(f_r, (fg, f_box))| *fg && moves_beyond_rigid(f_box, f_r, threshold))
         .collect()
 }
 

@@ -11,6 +11,8 @@ use std::collections::HashMap;
 use cmflow_geometry::{Transform3, Vec3};
 use cmflow_vod::ObjectLabel;
 
+use crate::{MOVING_THRESHOLD_M, moves_beyond_rigid};
+
 /// The figures of one clip or, summed, of a split.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct TrackingQuality {
@@ -66,8 +68,6 @@ impl std::ops::AddAssign for TrackingQuality {
 const MATCH_DISTANCE_M: f64 = 2.0;
 /// Moving objects count within this distance from the camera (VoD annotates to 50 m).
 pub const MOVING_RANGE_M: f64 = 50.0;
-/// Box displacement per frame beyond which an object moves (SPEC §1.5).
-const MOVING_THRESHOLD_M: f64 = 0.05;
 
 /// Compares tracks with annotations frame by frame; `world_from_camera` (one per frame) says
 /// which objects move. Without poses (empty slice) no object counts as moving.
@@ -145,10 +145,11 @@ fn moving_flags(frames: &[Vec<ObjectLabel>], world_from_camera: &[Transform3], k
         .map(|b| {
             let p = location(b);
             p.x.hypot(p.z) < MOVING_RANGE_M
-                && next
-                    .iter()
-                    .find(|n| n.track_id == b.track_id)
-                    .is_some_and(|n| (there.apply(&location(n)) - here.apply(&p)).norm() > MOVING_THRESHOLD_M)
+                && next.iter().find(|n| n.track_id == b.track_id).is_some_and(|n| {
+                    // In the world frame a static object's rigid flow is zero.
+                    let world_flow = there.apply(&location(n)) - here.apply(&p);
+                    moves_beyond_rigid(&world_flow, &Vec3::zeros(), MOVING_THRESHOLD_M)
+                })
         })
         .collect()
 }

@@ -23,7 +23,7 @@ pub use colors::{Color, heat_color, palette};
 pub use flow_wheel::{flow_color, flow_to_rgb};
 pub use overlay::{ImagePoint, overlay_points};
 pub use pair_picture::{CameraView, LEGEND, PairScene, SceneLook, pair_picture, write_pair_picture};
-pub use plot::{Bar, PlotSpec, Series, bar_chart, line_plot, trajectory_plot};
+pub use plot::{Bar, ClipRuns, PlotSpec, Series, bar_chart, line_plot, trajectory_pictures, trajectory_plot};
 #[cfg(feature = "rerun")]
 pub use recording::{CameraScene, RadarScene, Recording};
 

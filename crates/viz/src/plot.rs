@@ -4,13 +4,34 @@
 //! Text uses the DejaVu Sans font embedded by the `dejavu` crate through plotters' `ab_glyph`
 //! backend, so no system font library is needed.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Once;
 
 use plotters::prelude::*;
 use plotters::style::{Color as _, FontStyle, register_font};
 
 use crate::{Color, VizError};
+
+/// One clip's trajectories for [`trajectory_pictures`]: each run's poses by name (the
+/// recorded one among them).
+pub struct ClipRuns<'a> {
+    pub clip: &'a str,
+    pub runs: Vec<(&'a str, &'a [[f64; 16]])>,
+}
+
+/// Writes [`trajectory_plot`] of each clip to `dir/trajectory_<clip>.png` (a `/` in a clip
+/// name becomes `_`) and returns the paths in order: what `eval --plots`, `viz --all` and
+/// the demo report write.
+pub fn trajectory_pictures(dir: &Path, clips: &[ClipRuns]) -> Result<Vec<PathBuf>, VizError> {
+    clips
+        .iter()
+        .map(|c| {
+            let path = dir.join(format!("trajectory_{}.png", c.clip.replace('/', "_")));
+            trajectory_plot(&path, c.clip, &c.runs)?;
+            Ok(path)
+        })
+        .collect()
+}
 
 /// Writes the trajectory plot of one clip: each run's positions (row-major 4×4 poses in the
 /// first radar frame) seen from above, x forward up, y left to the left as on a map.

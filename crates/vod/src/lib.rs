@@ -12,6 +12,7 @@ mod fsutil;
 mod image_io;
 mod labels;
 mod layout;
+mod point_file;
 mod pointcloud;
 mod pose;
 pub mod rig;
@@ -25,6 +26,7 @@ pub use fsutil::{remove_stale_temporaries, temp_path_beside, write_atomic};
 pub use image_io::{image_size, write_jpeg};
 pub use labels::{LabelColumns, ObjectClass, ObjectLabel, parse_label_line, read_labels, write_labels};
 pub use layout::{FrameId, MAX_FRAME_ID, VodLayout, frame_name};
+pub use point_file::{PointColumn, PointColumns, read_point_file};
 pub use pointcloud::{
     LidarPoint, RadarPoint, ScanRead, read_lidar_bin, read_radar_bin, write_lidar_bin, write_radar_bin,
 };

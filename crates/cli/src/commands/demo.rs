@@ -9,15 +9,14 @@ use std::time::Instant;
 
 use anyhow::Context;
 
-use cmflow_nn::loss::Supervision;
-use cmflow_nn::train::{EpochLog, TrainConfig, train_or_resume};
+use cmflow_nn::train::{EpochLog, TrainConfig};
 use cmflow_nn::{ModelKind, SizePreset};
 use cmflow_samples::{FlowSource, PrepareConfig, PrepareError, PrepareOptions, PrepareReport, Sample, TrackSource};
 use cmflow_sim::{Preset, SimSummary};
 use cmflow_vod::{ClipSet, Split, write_atomic};
 
 use super::scoring::{self, Method, Scored};
-use super::simulate::{resolve_config, run_simulation};
+use super::simulate::{resolve_config, simulate_with_bar};
 use crate::logging;
 use cmflow_eval::{DemoReport, DemoResults, MethodResult};
 
@@ -36,10 +35,6 @@ pub struct Args {
     #[arg(long, default_value_t = 16)]
     epochs: usize,
 }
-
-/// Marks a finished simulation with the config that made it, so a rerun can reuse it.
-const DONE_MARKER: &str = "simulation-complete.toml";
-const SUMMARY_FILE: &str = "sim_summary.json";
 
 /// What changed in the simulated radar, for readers of earlier reports.
 const RADAR_MODEL_NOTE: &str = "Radar Doppler model: precise on clean returns (0.01 m/s) with a heavy tail \
@@ -71,18 +66,10 @@ fn radar_stats_text(sim_dir: &Path) -> String {
 
 fn simulate_once(args: &Args, sim_dir: &Path) -> anyhow::Result<SimSummary> {
     let config = resolve_config(args.preset, args.seed, None)?;
-    let marker = sim_dir.join(DONE_MARKER);
-    let summary_path = sim_dir.join(SUMMARY_FILE);
-    if std::fs::read_to_string(&marker).ok().as_deref() == Some(config.to_toml().as_str())
-        && let Ok(text) = std::fs::read_to_string(&summary_path)
-        && let Ok(summary) = serde_json::from_str::<SimSummary>(&text)
-    {
+    let (summary, reused) = simulate_with_bar(&config, sim_dir, true)?;
+    if reused {
         println!("reusing the simulated log in {}", sim_dir.display());
-        return Ok(summary);
     }
-    let summary = run_simulation(&config, sim_dir)?;
-    write_atomic(&summary_path, serde_json::to_string_pretty(&summary)?.as_bytes())?;
-    write_atomic(&marker, config.to_toml().as_bytes())?;
     Ok(summary)
 }
 
@@ -123,43 +110,31 @@ const GRAPH_PRIOR: &str = "Graph Prior";
 const CROSS_MODAL_DOPPLER: &str = "CMFlow (o,l,c) + Doppler ego";
 const DOPPLER: &str = "Doppler";
 
-/// The config of one of the two trained models: CMFlow with every cross-modal loss, or RaFlow.
+/// The config of one of the two trained models: CMFlow with every cross-modal loss, or RaFlow
+/// (self-supervised losses only): each model's default supervision.
 fn train_config(args: &Args, model: ModelKind) -> TrainConfig {
     TrainConfig {
-        model,
-        supervision: if model == ModelKind::Raflow {
-            Supervision::NONE
-        } else {
-            Supervision::ALL
-        },
         size: SizePreset::Small,
         epochs: args.epochs,
         seed: args.seed,
-        ..TrainConfig::default()
+        ..TrainConfig::default().with_model(model)
     }
 }
 
-/// Trains one model unless the run folder already holds a finished run of the same config.
+/// Trains one model, or reuses the finished run of the same config in `run`.
 fn train_once(name: &str, cfg: &TrainConfig, store: &Path, run: &Path) -> anyhow::Result<Vec<EpochLog>> {
-    let done = std::fs::read_to_string(run.join("config.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<TrainConfig>(&t).ok())
-        .is_some_and(|c| c == cfg.resolved(store))
-        && run.join("best.safetensors").is_file();
-    if done
-        && let Ok(log) = cmflow_nn::train::read_metrics_log(run)
-        && log.len() == cfg.epochs
-    {
-        println!("reusing the trained {name} in {}", run.display());
-        return Ok(log);
+    if cmflow_nn::train::finished_run(cfg, store, run).is_none() {
+        println!("training {name} ({} epochs) into {}", cfg.epochs, run.display());
     }
-    println!("training {name} ({} epochs) into {}", cfg.epochs, run.display());
     let printer = super::train::EpochPrinter::new(name);
     let on_progress = |event| printer.handle(event);
-    // An interrupted run of the same configuration continues where it stopped.
-    let report = train_or_resume(cfg, store, run, &on_progress);
+    let result = cmflow_nn::train::train_once(cfg, store, run, &on_progress);
     logging::clear_progress();
-    Ok(report.with_context(|| format!("train {name}"))?.epochs)
+    let (report, reused) = result.with_context(|| format!("train {name}"))?;
+    if reused {
+        println!("reusing the trained {name} in {}", run.display());
+    }
+    Ok(report.epochs)
 }
 
 fn pictures_of(
@@ -204,8 +179,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     let test = scoring::load_split(&store, Split::Test)?;
     // The radar's mounting for the Doppler rotation, calibrated once on the train split.
-    let doppler_ego =
-        cmflow_eval::DopplerEgoConfig::yaw_rate(cmflow_nn::scoring::calibrate_doppler_on_store(&store)?.model);
+    let doppler_ego = cmflow_eval::DopplerEgoConfig::yaw_rate(cmflow_eval::calibrate_yaw_rate_on_store(&store)?.model);
     let cross_modal_doppler = Method::Model {
         run: runs.join("cmflow"),
         checkpoint: None,
@@ -238,17 +212,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let shown = pictures_of(&sim_dir, &test, &scores.cross_modal, &pictures, 3)?;
     let trajectories = cmflow_eval::clip_trajectories(&test, &scores.cross_modal.predictions)?;
     let icp_trajectories = cmflow_eval::clip_trajectories(&test, &scores.icp.predictions)?;
-    let mut trajectory_pictures = Vec::new();
-    for (t, icp) in trajectories.iter().zip(&icp_trajectories) {
-        let path = pictures.join(format!("trajectory_{}.png", t.clip));
-        let series = [
-            ("recorded", t.recorded.as_slice()),
-            (CROSS_MODAL, t.predicted.as_slice()),
-            (ICP, icp.predicted.as_slice()),
-        ];
-        cmflow_viz::trajectory_plot(&path, &t.clip, &series)?;
-        trajectory_pictures.push(path);
-    }
+    let runs: Vec<cmflow_viz::ClipRuns> = trajectories
+        .iter()
+        .zip(&icp_trajectories)
+        .map(|(t, icp)| cmflow_viz::ClipRuns {
+            clip: &t.clip,
+            runs: vec![
+                ("recorded", &t.recorded),
+                (CROSS_MODAL, &t.predicted),
+                (ICP, &icp.predicted),
+            ],
+        })
+        .collect();
+    let trajectory_pictures = cmflow_viz::trajectory_pictures(&pictures, &runs)?;
 
     let rel = |path: &Path| relative(&args.out, path);
     let preset = args.preset.to_string();

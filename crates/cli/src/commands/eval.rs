@@ -87,9 +87,7 @@ pub fn report(
         println!("{}", cmflow_eval::trajectory_table(&trajectories));
     }
     if let Some(dir) = plots {
-        for t in &trajectories {
-            let path = dir.join(format!("trajectory_{}.png", t.clip.replace('/', "_")));
-            cmflow_viz::trajectory_plot(&path, &t.clip, &[("recorded", &t.recorded), (name, &t.predicted)])?;
+        for path in cmflow_viz::trajectory_pictures(dir, &super::scoring::recorded_and(&trajectories, name))? {
             println!("trajectory picture: {}", path.display());
         }
     }

@@ -1,20 +1,15 @@
-//! `cmflow infer`: the radar-only runtime. Reads nothing but the radar scans and the radar
-//! calibration of one clip (no LiDAR, camera or poses), runs the model frame after frame
-//! (keeping CMFlow(T)'s hidden state), and writes per pair the flow, static probability,
-//! mask and ego transform, plus the chained trajectory.
+//! `cmflow infer`: the radar-only runtime ([`cmflow_nn::infer::infer_clip`]) on one clip of a
+//! log: reads nothing but the radar scans and the radar calibration, and writes per pair the
+//! flow, static probability, mask and ego transform, plus the chained trajectory.
 
-use std::io::Write as _;
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use std::path::PathBuf;
 
 use anyhow::Context;
 
-use cmflow_samples::filter_radar_points;
-use cmflow_vod::{FrameId, VodLayout, frame_name, read_calib, read_radar_bin, write_atomic};
+use cmflow_nn::infer::{InferProgress, RadarOnlyOptions, RadarRuntime, infer_clip, infer_two_clouds};
 
 use super::scoring;
 use crate::logging;
-use cmflow_nn::sequence::PairPlace;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -22,11 +17,24 @@ pub struct Args {
     #[arg(long)]
     checkpoint: PathBuf,
     /// Log root in the View-of-Delft layout (only radar/ is read).
-    #[arg(long)]
-    root: PathBuf,
+    #[arg(long, required_unless_present = "pc1", requires = "clip")]
+    root: Option<PathBuf>,
     /// Clip name: from ROOT/splits.toml when the log has one, else the built-in CMFlow clip list.
-    #[arg(long)]
-    clip: String,
+    #[arg(long, requires = "root")]
+    clip: Option<String>,
+    /// Instead of a log: frame 1 of a pair of clouds from any radar, a float32 binary (a record
+    /// of the --columns numbers per point) or a NumPy .npy array (points × columns, float32 or
+    /// float64). Used as given: no field-of-view or height filter.
+    #[arg(long, conflicts_with_all = ["root", "clip"], requires_all = ["pc2", "columns"])]
+    pc1: Option<PathBuf>,
+    /// Frame 2 of the pair (same format as --pc1).
+    #[arg(long, requires = "pc1")]
+    pc2: Option<PathBuf>,
+    /// What each column of --pc1/--pc2 holds, in order: x, y, z, v_r (the measured radial
+    /// velocity, m/s), rcs; any other name (`_`, range, power…) is read past. Without rcs the
+    /// RCS feature is 0, which the model did not see in training (a warning says so).
+    #[arg(long, value_parser = str::parse::<cmflow_vod::PointColumns>, requires = "pc1")]
+    columns: Option<cmflow_vod::PointColumns>,
     /// Output folder: pairs/FRAME1_FRAME2.safetensors, predictions.jsonl, trajectory.csv.
     #[arg(long)]
     out: PathBuf,
@@ -81,151 +89,65 @@ fn doppler_ego(
     if args.ego == super::eval::EgoSource::Network {
         return Ok(None);
     }
-    let rotation = args.doppler_rotation.into();
-    let yaw = args.mounting.or(trained.train.doppler.yaw);
-    let config = cmflow_eval::DopplerEgoConfig {
-        rotation,
-        yaw,
-        ..cmflow_eval::DopplerEgoConfig::default()
-    };
-    anyhow::ensure!(
-        !config.needs_calibration(),
-        "--ego doppler with the yaw-rate rotation needs the radar's mounting: give --mounting FORWARD_M \
-         (the radar's distance ahead of the rear axle), or --doppler-rotation registration | none"
-    );
-    Ok(Some(config))
-}
-
-/// The model's prediction with the Doppler ego motion on its static points; the frame-1 fit is
-/// searched near `prior` (the previous pair's frame-2 velocity). A pair whose fit fails keeps
-/// the network's ego motion, with a warning.
-fn apply_doppler_ego(
-    p: &mut cmflow_nn::infer::Prediction,
-    (clip, frames, dt): (&str, &[FrameId], f64),
-    (pc1, pc2): (&[[f32; 5]], &[[f32; 5]]),
-    config: &cmflow_eval::DopplerEgoConfig,
-    prior: &mut Option<cmflow_geometry::VelocityPrior>,
-) {
-    let info = cmflow_samples::SampleInfo::new(clip, frames[0], frames[1], dt);
-    let sample = cmflow_samples::Sample::new(info, pc1.to_vec(), pc2.to_vec(), p.radar2_from_radar1);
-    match cmflow_eval::sample_doppler_ego(&sample, config, prior.as_ref()) {
-        Ok(ego) => {
-            let network = cmflow_eval::Prediction {
-                flow: std::mem::take(&mut p.flow),
-                pred_static: Some(p.static_mask.clone()),
-                transform: Some(p.radar2_from_radar1),
-            };
-            let fused = cmflow_eval::with_doppler_ego(&sample, &network, &ego);
-            p.flow = fused.flow;
-            p.radar2_from_radar1 = fused.transform.unwrap_or(p.radar2_from_radar1);
-            *prior = Some(cmflow_geometry::VelocityPrior {
-                velocity: ego.frame2.velocity,
-                radius_mps: config.fit.max_acceleration_mps2 * dt,
-            });
-        }
-        Err(e) => {
-            tracing::warn!("{e}; the network's own ego motion is kept for this pair");
-            *prior = None;
-        }
-    }
-}
-
-fn clip_frames(root: &Path, clip: &str) -> anyhow::Result<Vec<FrameId>> {
-    let split_file = root.join(cmflow_vod::LOG_SPLIT_FILE);
-    let clips = cmflow_vod::clips_of_log(root, None)?;
-    let range = clips.clip(clip).with_context(|| {
-        format!(
-            "no clip {clip:?} in {}",
-            if split_file.is_file() {
-                split_file.display().to_string()
-            } else {
-                "the built-in CMFlow clip list".into()
-            }
-        )
-    })?;
-    Ok(range.frames())
-}
-
-/// The filtered radar cloud of one frame (`x y z RCS v_r`).
-fn radar_frame(layout: &VodLayout, frame: FrameId, args: &Args) -> anyhow::Result<Vec<[f32; 5]>> {
-    let scan_path = layout.radar_scan(frame);
-    let scan = read_radar_bin(&scan_path)?;
-    let calib = read_calib(&layout.radar_calib(frame))?;
-    let points = filter_radar_points(
-        &scan.points,
-        &calib,
-        (args.image_size[0], args.image_size[1]),
-        (args.z_range[0], args.z_range[1]),
-    );
-    anyhow::ensure!(
-        !points.is_empty(),
-        "{}: no radar points left after the field-of-view filter",
-        scan_path.display()
-    );
-    Ok(points)
+    Ok(Some(trained.doppler_ego(args.doppler_rotation.into(), args.mounting)?))
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let run = scoring::run_of_checkpoint(&args.checkpoint)?;
     let trained = scoring::load_model(&run, Some(&args.checkpoint))?;
-    let doppler = doppler_ego(&args, &trained)?;
-    let mut prior = None;
-    let mut runner = trained.sequence_runner(&cmflow_nn::cpu_device());
-    let layout = VodLayout::new(&args.root);
-    let frames = clip_frames(&args.root, &args.clip)?;
-    anyhow::ensure!(frames.len() >= 2, "clip {} has fewer than two frames", args.clip);
-    let pairs_dir = args.out.join("pairs");
-    std::fs::create_dir_all(&pairs_dir).with_context(|| format!("cannot create {}", pairs_dir.display()))?;
-
-    let bar = logging::progress_bar((frames.len() - 1) as u64, "infer");
-    let mut lines = Vec::new();
-    let mut transforms = Vec::new();
-    let mut previous = radar_frame(&layout, frames[0], &args)?;
-    let mut model_seconds = 0.0;
-    for w in frames.windows(2) {
-        let current = radar_frame(&layout, w[1], &args)?;
-        let start = Instant::now();
-        let place = PairPlace::new(&args.clip, w[0], w[1]);
-        let mut p = runner
-            .next_pair(&place, &previous, &current, args.dt as f32)
-            .with_context(|| format!("inference on frames {}–{}", frame_name(w[0]), frame_name(w[1])))?;
-        if let Some(config) = &doppler {
-            apply_doppler_ego(
-                &mut p,
-                (&args.clip, w, args.dt),
-                (&previous, &current),
-                config,
-                &mut prior,
-            );
+    let mut runtime = RadarRuntime::new(&trained, doppler_ego(&args, &trained)?, &cmflow_nn::cpu_device());
+    let options = RadarOnlyOptions {
+        image_size: (args.image_size[0], args.image_size[1]),
+        z_range: (args.z_range[0], args.z_range[1]),
+        dt: args.dt,
+    };
+    let bar = std::cell::OnceCell::new();
+    let on_progress = |event| match event {
+        InferProgress::Start { pairs } => {
+            let _ = bar.set(logging::progress_bar(pairs as u64, "infer"));
         }
-        let ms = start.elapsed().as_secs_f64() * 1e3;
-        model_seconds += ms / 1e3;
-        let name = format!("{}_{}", frame_name(w[0]), frame_name(w[1]));
-        cmflow_nn::infer::write_prediction(&pairs_dir.join(format!("{name}.safetensors")), &p)?;
-        let moving = p.static_mask.iter().filter(|s| !**s).count();
-        lines.push(serde_json::json!({
-            "frame1": w[0], "frame2": w[1], "points": p.flow.len(), "moving": moving,
-            "radar2_from_radar1": p.radar2_from_radar1, "ms": ms,
-        }));
-        transforms.push(p.radar2_from_radar1);
-        previous = current;
-        bar.inc(1);
-    }
-    logging::clear_progress();
-    let mut jsonl = Vec::new();
-    for line in &lines {
-        writeln!(jsonl, "{line}")?;
-    }
-    write_atomic(&args.out.join("predictions.jsonl"), &jsonl)?;
-    let poses = cmflow_eval::chain(&transforms)?;
-    cmflow_eval::write_trajectory_csv(&args.out.join("trajectory.csv"), &poses)?;
-    let pairs = transforms.len();
+        InferProgress::Pair => {
+            if let Some(bar) = bar.get() {
+                bar.inc(1);
+            }
+        }
+    };
+    let (report, what) = match (&args.root, &args.clip, &args.pc1, &args.pc2, &args.columns) {
+        (Some(root), Some(clip), ..) => {
+            let report = infer_clip(&mut runtime, (root, clip), &args.out, &options, &on_progress);
+            logging::clear_progress();
+            let what = format!("clip {clip} of {}", root.display());
+            (report.with_context(|| format!("infer {what}"))?, what)
+        }
+        (.., Some(pc1), Some(pc2), Some(columns)) => {
+            if !columns.has_rcs() {
+                tracing::warn!("--columns has no rcs: the RCS feature is 0, which the model never saw in training");
+            }
+            let read = |path: &PathBuf| cmflow_vod::read_point_file(path, columns);
+            let clouds = [read(pc1)?, read(pc2)?];
+            let what = format!("{} → {}", pc1.display(), pc2.display());
+            let report = infer_two_clouds(&mut runtime, clouds, &args.out, args.dt);
+            (report.with_context(|| format!("infer {what}"))?, what)
+        }
+        _ => anyhow::bail!("give --root and --clip, or --pc1, --pc2 and --columns"),
+    };
     println!(
-        "{pairs} frame pairs of {} → {}: {:.1} ms per pair in the model ({:.1} pairs/s)",
-        args.clip,
+        "{} frame pairs of {} → {}: {:.1} ms per pair in the model ({:.1} pairs/s)",
+        report.pairs,
+        what,
         args.out.display(),
-        1e3 * model_seconds / pairs as f64,
-        pairs as f64 / model_seconds.max(1e-12)
+        1e3 * report.model_seconds / report.pairs as f64,
+        report.pairs as f64 / report.model_seconds.max(1e-12)
     );
+    match report.median_agreement() {
+        Some((residual, share)) => println!(
+            "ego motion against the radar's own Doppler (static returns, label-free): median residual {:.3} m/s, \
+             {:.1} % within {} m/s (medians over pairs; per pair in predictions.jsonl)",
+            residual,
+            100.0 * share,
+            cmflow_eval::agreement_threshold_mps()
+        ),
+        None => println!("ego motion against the radar's own Doppler: no pair had static returns to compare"),
+    }
     Ok(())
 }

@@ -13,6 +13,20 @@ use crate::logging;
 
 pub use cmflow_nn::scoring::{Method, Scored};
 
+/// Each clip's recorded trajectory and `name`'s, for [`cmflow_viz::trajectory_pictures`].
+pub fn recorded_and<'a>(
+    trajectories: &'a [cmflow_eval::ClipTrajectory],
+    name: &'a str,
+) -> Vec<cmflow_viz::ClipRuns<'a>> {
+    trajectories
+        .iter()
+        .map(|t| cmflow_viz::ClipRuns {
+            clip: &t.clip,
+            runs: vec![("recorded", &t.recorded), (name, &t.predicted)],
+        })
+        .collect()
+}
+
 /// Reads every sample of `split`, in manifest order (clips in order, frames consecutive).
 pub fn load_split(store: &Path, split: Split) -> anyhow::Result<Vec<Sample>> {
     let samples = SampleStore::new(store).load_split(split, None)?;

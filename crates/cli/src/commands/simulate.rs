@@ -43,8 +43,19 @@ pub fn resolve_config(preset: Preset, seed: u64, config: Option<&Path>) -> anyho
 
 /// Runs the simulator with a progress bar.
 pub fn run_simulation(config: &SimConfig, out: &Path) -> anyhow::Result<SimSummary> {
+    Ok(simulate_with_bar(config, out, false)?.0)
+}
+
+/// [`cmflow_sim::simulate`] with a progress bar; with `once`, [`cmflow_sim::simulate_once`]
+/// (`true` = the finished simulation in `out` was reused).
+pub fn simulate_with_bar(config: &SimConfig, out: &Path, once: bool) -> anyhow::Result<(SimSummary, bool)> {
     let bar = logging::progress_bar(config.total_frames() as u64, "simulate");
-    let result = simulate(config, out, &|done, _| bar.set_position(done as u64));
+    let progress = |done: usize, _| bar.set_position(done as u64);
+    let result = if once {
+        cmflow_sim::simulate_once(config, out, &progress)
+    } else {
+        simulate(config, out, &progress).map(|summary| (summary, false))
+    };
     logging::clear_progress();
     result.with_context(|| format!("simulate into {}", out.display()))
 }

@@ -182,14 +182,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let trajectories = cmflow_eval::clip_trajectories(&samples, &scored.predictions)?;
     if let Some(Target::Folder(dir)) = &target {
-        for t in &trajectories {
-            let path = dir.join(format!("trajectory_{}.png", t.clip.replace('/', "_")));
-            cmflow_viz::trajectory_plot(
-                &path,
-                &t.clip,
-                &[("recorded", &t.recorded), ("predicted", &t.predicted)],
-            )?;
-        }
+        cmflow_viz::trajectory_pictures(dir, &super::scoring::recorded_and(&trajectories, "predicted"))?;
         println!(
             "{} picture(s) and {} trajectory plot(s) in {}",
             samples.len(),

@@ -1,6 +1,8 @@
 //! Inference on one full-resolution frame pair (any N, M ≥ 1, batch 1), eval-mode batch norm.
 
 mod pair_file;
+mod radar_only;
+mod sequence;
 
 use std::path::Path;
 
@@ -8,10 +10,15 @@ use burn::prelude::*;
 
 use crate::batch::pair_input;
 use crate::error::NnError;
+pub use crate::model::PairPlace;
 use crate::model::{ForwardOptions, ModelConfig, Network};
-use crate::sequence::SequenceRunner;
 use crate::train::{TrainConfig, checkpoint};
 pub use pair_file::{decode_prediction, encode_prediction, read_prediction, write_prediction};
+pub use radar_only::{
+    InferProgress, InferReport, RadarOnlyOptions, RadarRuntime, clip_frames, infer_clip, infer_frames,
+    infer_two_clouds, radar_frame,
+};
+pub use sequence::SequenceRunner;
 
 /// One frame pair's prediction.
 #[derive(Clone, Debug)]

@@ -259,11 +259,8 @@ pub fn build_targets(
         let t = match cue {
             Some(c) => c.transform,
             None if supervision.doppler => Transform3::identity(),
-            None => {
-                let t_vals: Vec<f64> = s.radar2_from_radar1.iter().map(|&v| v as f64).collect();
-                Transform3::from_row_major(&t_vals)
-                    .map_err(|e| NnError::Batch(format!("{}: bad radar2_from_radar1: {e}", s.info.id)))?
-            }
+            None => Transform3::from_row_major_f32(&s.radar2_from_radar1)
+                .map_err(|e| NnError::Batch(format!("{}: bad radar2_from_radar1: {e}", s.info.id)))?,
         };
         let cue_holds = !supervision.doppler || cue.is_some();
         cue_w.push(vec![f32::from(cue_holds); n]);

@@ -6,9 +6,13 @@ pub(crate) mod fused;
 pub(crate) mod fused_train;
 pub mod grouping;
 pub mod heads;
+mod hidden;
 pub mod init;
 pub mod kabsch;
 pub mod layers;
+
+pub use cmflow_samples::PairPlace;
+pub use hidden::{HiddenCarry, HiddenSchedule};
 
 use burn::prelude::*;
 use burn::tensor::activation::sigmoid;

@@ -28,9 +28,10 @@ impl DeviceChoice {
     }
 }
 
-/// Everything a training run depends on; written to `config.json` beside the checkpoint.
+/// Everything a training run depends on; written to `config.json` beside the checkpoint. Read
+/// from `train --config` files and study plans, where an unknown key (a typo) is an error.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct TrainConfig {
     pub model: ModelKind,
     pub size: SizePreset,

@@ -29,6 +29,7 @@ use burn::optim::{AdamConfig, GradientsParams, decay::WeightDecayConfig};
 use burn::prelude::*;
 use cmflow_samples::{Sample, SampleStore, resample_sample, sample_rng};
 use cmflow_supervision::{Compat, MotionLabelParams};
+use cmflow_vod::Split;
 
 use crate::batch::pair_input;
 use crate::error::NnError;
@@ -104,6 +105,41 @@ pub fn train_or_resume(
     }
 }
 
+/// `out`'s run of `cfg`, read back when it is finished: the same resolved config (epochs
+/// included) and every epoch trained, or training stopped by `patience`. Nothing is trained and
+/// no sample is read (except to calibrate the radar's mounting for supervision `d`).
+pub fn finished_run(cfg: &TrainConfig, store: &Path, out: &Path) -> Option<TrainReport> {
+    let text = std::fs::read_to_string(out.join(STATE_FILE)).ok()?;
+    let state: state::TrainState = serde_json::from_str(&text).ok()?;
+    let checkpoint = out.join("best.safetensors");
+    let done =
+        state.epochs_done == cfg.epochs || converged(cfg.patience, state.best_epoch, state.epochs_done).is_some();
+    if !done || !checkpoint.is_file() || state.config != with_doppler_mounting(cfg.resolved(store), store).ok()? {
+        return None;
+    }
+    Some(TrainReport {
+        epochs: state.logs,
+        best_epoch: state.best_epoch,
+        best_val_rne: state.best_val_rne,
+        checkpoint,
+    })
+}
+
+/// Trains `cfg` into `out` once: a finished run of it there is returned as it is
+/// ([`finished_run`]; `true` = reused), an interrupted one is resumed ([`train_or_resume`]).
+/// The demo's and a study's runs both go through here, so a rerun never trains twice.
+pub fn train_once(
+    cfg: &TrainConfig,
+    store: &Path,
+    out: &Path,
+    progress: &(dyn Fn(TrainProgress) + Sync),
+) -> Result<(TrainReport, bool), NnError> {
+    if let Some(report) = finished_run(cfg, store, out) {
+        return Ok((report, true));
+    }
+    Ok((train_or_resume(cfg, store, out, progress)?, false))
+}
+
 /// [`train`] with [`TrainOptions`] (resuming).
 pub fn train_with_options(
     cfg: &TrainConfig,
@@ -156,7 +192,7 @@ pub fn train_with_options(
         model: &mcfg,
         train_set: &train_set,
         doppler: &doppler,
-        params: MotionLabelParams::default(),
+        params: store.read_manifest(Split::Train)?.config.motion_label_params(),
         loss_weights: cfg.supervision.effective_weights(&cfg.loss_weights),
         device: &ad,
     };
@@ -275,7 +311,7 @@ pub fn train_with_options(
 /// records the two numbers the run used.
 fn with_doppler_mounting(mut cfg: TrainConfig, store: &Path) -> Result<TrainConfig, NnError> {
     if cfg.supervision.doppler && cfg.doppler.ego_config().needs_calibration() {
-        let calibration = crate::scoring::calibrate_doppler_on_store(store)
+        let calibration = cmflow_eval::calibrate_yaw_rate_on_store(store)
             .map_err(|e| NnError::Config(format!("supervision d: calibrating the radar's mounting: {e}")))?;
         cfg.doppler.yaw = Some(calibration.model);
     }

@@ -8,12 +8,11 @@ use super::data::interval;
 use crate::batch::{pair_input, xyz};
 use crate::error::NnError;
 use crate::metrics::{MetricsMean, ValidationMetrics, frame_metrics};
-use crate::model::{ForwardOptions, ModelConfig, ModelKind, Network, PairInput};
-use crate::sequence::HiddenSchedule;
+use crate::model::{ForwardOptions, HiddenCarry, ModelConfig, ModelKind, Network, PairInput};
 
 /// Validation metrics of `net` (eval mode) on resampled val samples. CMFlow(T) runs the frames
-/// in order at batch 1 with the hidden state restarted by [`HiddenSchedule`] (the rule eval,
-/// infer and viz use too).
+/// in order at batch 1 with the hidden state carried by [`HiddenCarry`] (as eval, infer and viz
+/// carry it).
 pub fn validate(
     net: &Network,
     mcfg: &ModelConfig,
@@ -28,8 +27,7 @@ pub fn validate(
     } else {
         cfg.val_batch_size
     };
-    let mut hidden: Option<Tensor<2>> = None;
-    let mut schedule = HiddenSchedule::new(cfg.clip_len, cfg.compat);
+    let mut carry = HiddenCarry::new(mcfg.kind, cfg.clip_len, cfg.compat);
     let spec = mcfg.neighbor_spec();
     // The next chunk's inputs (neighbour lists, tensors) are built on a second thread while
     // the network runs on this one: they depend on the data alone.
@@ -49,18 +47,15 @@ pub fn validate(
         });
         for (chunk, x) in val.chunks(bs).zip(rx) {
             let x = x?;
-            if mcfg.kind == ModelKind::CmflowT && schedule.restart_before(&chunk[0].info.place()) {
-                hidden = None;
-            }
             let out = model.forward(
                 mcfg,
                 &x,
                 &ForwardOptions {
-                    hidden: hidden.take(),
+                    hidden: carry.take_for(&chunk[0].info.place()),
                     ..Default::default()
                 },
             );
-            hidden = out.hidden.clone();
+            carry.keep(out.hidden.clone());
             let n = chunk[0].pc1.len();
             let flow = out
                 .flow

@@ -1,34 +1,14 @@
-//! Shared by the integration tests: a tiny simulated store (odometer cue only), and a trained
+//! Shared by the integration tests: the tiny simulated store (`cmflow_testkit`), and a trained
 //! run's weights read back for bit-for-bit comparisons.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::*;
 use cmflow_nn::model::Network;
 use cmflow_nn::train::{TrainConfig, checkpoint};
 
-use cmflow_samples::{PrepareConfig, PrepareOptions, prepare};
-use cmflow_sim::{Preset, SimConfig, simulate};
-use cmflow_vod::{ClipSet, Split};
-
-/// Simulates the `tiny` preset (seed 5) under `dir/sim` and prepares every split into `dir/store`.
-pub fn make_store(dir: &Path) -> PathBuf {
-    let sim = dir.join("sim");
-    simulate(&SimConfig::preset(Preset::Tiny, 5), &sim, &|_, _| {}).unwrap();
-    let store = dir.join("store");
-    let options = PrepareOptions {
-        root: sim.clone(),
-        store: store.clone(),
-        splits: Split::ALL.to_vec(),
-        clips: ClipSet::read(&sim.join(cmflow_sim::SPLIT_FILE)).unwrap(),
-        tracks: None,
-        flow: None,
-        config: PrepareConfig::default(),
-    };
-    prepare(&options, &|_| {}).unwrap();
-    store
-}
+pub use cmflow_testkit::tiny_store as make_store;
 
 /// Every float tensor of a module (parameters and batch-norm statistics), in visiting order.
 struct Collect(Vec<Vec<f32>>);

@@ -1,15 +1,14 @@
-//! Frame pairs in recording order: whether a pair continues the one before it, and when
-//! CMFlow(T)'s GRU state starts afresh (SPEC §2.5, §9 item 9, §11). This is the one place the
-//! rule lives; training's validation, `eval`, `infer` and `viz` all go through it, so that the
-//! temporal model is always scored on mini-clips of the length it was trained on.
+//! When CMFlow(T)'s GRU state starts afresh (SPEC §2.5, §9 item 9, §11), and the state carried
+//! from pair to pair under that rule. This is the one place the rule lives: training's
+//! validation and the inference runtime ([`crate::infer::SequenceRunner`], which `eval`,
+//! `infer` and `viz` use) both carry the state with [`HiddenCarry`], so the temporal model is
+//! always scored on mini-clips of the length it was trained on.
 
 use burn::prelude::*;
-pub use cmflow_samples::PairPlace;
+use cmflow_samples::PairPlace;
 use cmflow_supervision::Compat;
 
-use crate::error::NnError;
-use crate::infer::{Prediction, infer};
-use crate::model::{ModelConfig, ModelKind, Network};
+use super::ModelKind;
 
 /// When CMFlow(T)'s hidden state restarts from zero, given the pairs in the order they are run.
 ///
@@ -55,44 +54,37 @@ impl HiddenSchedule {
     }
 }
 
-/// Runs a trained network over frame pairs in recording order at batch 1 (full clouds), with
-/// CMFlow(T)'s hidden state carried from pair to pair and restarted by a [`HiddenSchedule`].
-/// For CMFlow and RaFlow every pair is independent.
-pub struct SequenceRunner<'a> {
-    net: &'a Network,
-    cfg: &'a ModelConfig,
-    device: Device,
+/// CMFlow(T)'s GRU state carried over pairs in run order and dropped wherever the
+/// [`HiddenSchedule`] restarts it. Models without a state (CMFlow, RaFlow) always get `None`.
+#[derive(Clone, Debug)]
+pub struct HiddenCarry {
+    temporal: bool,
     schedule: HiddenSchedule,
     hidden: Option<Tensor<2>>,
 }
 
-impl<'a> SequenceRunner<'a> {
-    /// `clip_len` and `compat` come from the run's training config
-    /// ([`crate::train::TrainConfig`]), so the state spans what training saw.
-    pub fn new(net: &'a Network, cfg: &'a ModelConfig, clip_len: usize, compat: Compat, device: &Device) -> Self {
+impl HiddenCarry {
+    /// `clip_len` and `compat` come from the run's training config, so the state spans what
+    /// training saw.
+    pub fn new(kind: ModelKind, clip_len: usize, compat: Compat) -> Self {
         Self {
-            net,
-            cfg,
-            device: device.clone(),
+            temporal: kind == ModelKind::CmflowT,
             schedule: HiddenSchedule::new(clip_len, compat),
             hidden: None,
         }
     }
 
-    /// The prediction for the next pair of the sequence.
-    pub fn next_pair(
-        &mut self,
-        place: &PairPlace,
-        pc1: &[[f32; 5]],
-        pc2: &[[f32; 5]],
-        dt: f32,
-    ) -> Result<Prediction, NnError> {
-        if self.schedule.restart_before(place) || self.cfg.kind != ModelKind::CmflowT {
+    /// The state to feed the pair at `place`, the next in run order: `None` at a restart.
+    pub fn take_for(&mut self, place: &PairPlace) -> Option<Tensor<2>> {
+        if self.schedule.restart_before(place) || !self.temporal {
             self.hidden = None;
         }
-        let p = infer(self.net, self.cfg, pc1, pc2, dt, self.hidden.take(), &self.device)?;
-        self.hidden = p.hidden.clone();
-        Ok(p)
+        self.hidden.take()
+    }
+
+    /// Keeps the state the network returned for the pair just run.
+    pub fn keep(&mut self, hidden: Option<Tensor<2>>) {
+        self.hidden = hidden;
     }
 }
 

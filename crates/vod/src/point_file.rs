@@ -1,0 +1,262 @@
+//! A radar cloud in no known layout, for `cmflow infer --pc1 A --pc2 B`: a float32 binary
+//! (row-major, one record of C numbers per point, as VoD's and TJ4DRadSet's `.bin` scans) or a
+//! NumPy `.npy` 2-D array (float32 or float64, C order), its columns named by the user, read
+//! into cmflow's point layout `x y z RCS v_r`.
+
+use std::path::Path;
+use std::str::FromStr;
+
+use crate::VodError;
+
+/// What one column of a point file holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PointColumn {
+    X,
+    Y,
+    Z,
+    /// The radial (Doppler) velocity, m/s, as measured (not ego-compensated).
+    RadialVelocity,
+    /// The radar cross-section (dBsm), or what the radar reports in its place.
+    Rcs,
+    /// Read past.
+    Ignored,
+}
+
+/// The columns of a point file, in file order (`x,y,z,v_r,rcs,_`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct PointColumns(Vec<PointColumn>);
+
+impl FromStr for PointColumns {
+    type Err = String;
+
+    /// Names separated by commas: `x`, `y`, `z`, `v_r` (also `vr`, `doppler`), `rcs`; any other
+    /// name (`_`, `range`, `power`…) is a column read past. `x`, `y`, `z` and `v_r` must each
+    /// appear once; `rcs` at most once.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let columns: Vec<PointColumn> = s
+            .split(',')
+            .map(|name| match name.trim().to_ascii_lowercase().as_str() {
+                "x" => PointColumn::X,
+                "y" => PointColumn::Y,
+                "z" => PointColumn::Z,
+                "v_r" | "vr" | "doppler" => PointColumn::RadialVelocity,
+                "rcs" => PointColumn::Rcs,
+                _ => PointColumn::Ignored,
+            })
+            .collect();
+        let count = |c: PointColumn| columns.iter().filter(|&&k| k == c).count();
+        for (column, name) in [
+            (PointColumn::X, "x"),
+            (PointColumn::Y, "y"),
+            (PointColumn::Z, "z"),
+            (PointColumn::RadialVelocity, "v_r"),
+        ] {
+            if count(column) != 1 {
+                return Err(format!("{s:?}: column {name} must appear exactly once"));
+            }
+        }
+        if count(PointColumn::Rcs) > 1 {
+            return Err(format!("{s:?}: column rcs appears more than once"));
+        }
+        Ok(Self(columns))
+    }
+}
+
+impl PointColumns {
+    /// Numbers per point.
+    pub fn len(&self) -> usize {
+        self.0.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// Whether the file has an RCS column (without one, cmflow's RCS feature is 0).
+    pub fn has_rcs(&self) -> bool {
+        self.0.contains(&PointColumn::Rcs)
+    }
+
+    /// One record of the file as cmflow's `x y z RCS v_r`.
+    fn point(&self, record: &[f64]) -> [f32; 5] {
+        let mut p = [0.0f32; 5];
+        for (column, &value) in self.0.iter().zip(record) {
+            let slot = match column {
+                PointColumn::X => 0,
+                PointColumn::Y => 1,
+                PointColumn::Z => 2,
+                PointColumn::Rcs => 3,
+                PointColumn::RadialVelocity => 4,
+                PointColumn::Ignored => continue,
+            };
+            p[slot] = value as f32;
+        }
+        p
+    }
+}
+
+/// Reads the points of `path` (`.npy` by its extension, else float32 binary) with `columns`.
+/// A file that is not a whole number of records, an array of another width or type, a
+/// non-finite number in a used column, or no points at all is an error naming the file.
+pub fn read_point_file(path: &Path, columns: &PointColumns) -> Result<Vec<[f32; 5]>, VodError> {
+    let bytes = std::fs::read(path).map_err(|e| VodError::io(path, e))?;
+    let is_npy = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("npy"));
+    let values = if is_npy {
+        npy_values(path, &bytes, columns.len())?
+    } else {
+        binary_values(path, &bytes, columns.len())?
+    };
+    if values.is_empty() {
+        return Err(VodError::format(path, "no points"));
+    }
+    let mut points = Vec::with_capacity(values.len() / columns.len());
+    for (index, record) in values.chunks_exact(columns.len()).enumerate() {
+        let used_finite = columns
+            .0
+            .iter()
+            .zip(record)
+            .all(|(c, v)| *c == PointColumn::Ignored || v.is_finite());
+        if !used_finite {
+            return Err(VodError::format(path, format!("point {index} has a non-finite value")));
+        }
+        points.push(columns.point(record));
+    }
+    Ok(points)
+}
+
+fn binary_values(path: &Path, bytes: &[u8], width: usize) -> Result<Vec<f64>, VodError> {
+    let record = 4 * width;
+    if !bytes.len().is_multiple_of(record) {
+        return Err(VodError::format(
+            path,
+            format!(
+                "{} bytes is not a whole number of {width}-column float32 records ({record} bytes each); check --columns",
+                bytes.len()
+            ),
+        ));
+    }
+    Ok(bytes
+        .chunks_exact(4)
+        .map(|b| f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]])))
+        .collect())
+}
+
+fn npy_values(path: &Path, bytes: &[u8], width: usize) -> Result<Vec<f64>, VodError> {
+    let bad = |message: String| VodError::format(path, message);
+    let npy = npyz::NpyFile::new(bytes).map_err(|e| bad(format!("not a NumPy .npy file: {e}")))?;
+    let shape = npy.shape().to_vec();
+    if shape.len() != 2 || shape[1] != width as u64 {
+        return Err(bad(format!(
+            "array of shape {shape:?}, expected (points, {width}) for the {width} columns given"
+        )));
+    }
+    if npy.order() != npyz::Order::C {
+        return Err(bad(
+            "a Fortran-order array; save it in C order (numpy.ascontiguousarray)".into(),
+        ));
+    }
+    let dtype = match npy.dtype() {
+        npyz::DType::Plain(t) => t.to_string(),
+        other => return Err(bad(format!("array of type {other:?}, expected float32 or float64"))),
+    };
+    let values = match dtype.as_str() {
+        "<f4" | "=f4" | ">f4" => npy.into_vec::<f32>().map(|v| v.into_iter().map(f64::from).collect()),
+        "<f8" | "=f8" | ">f8" => npy.into_vec::<f64>(),
+        other => return Err(bad(format!("array of type {other}, expected float32 or float64"))),
+    };
+    values.map_err(|e| bad(format!("reading the array: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &Path, name: &str, bytes: &[u8]) -> std::path::PathBuf {
+        let path = dir.join(name);
+        std::fs::write(&path, bytes).unwrap();
+        path
+    }
+
+    fn f32_bytes(values: &[f32]) -> Vec<u8> {
+        values.iter().flat_map(|v| v.to_le_bytes()).collect()
+    }
+
+    /// A version-1.0 `.npy` file, as numpy writes it.
+    fn npy_bytes(descr: &str, shape: (usize, usize), data: &[u8]) -> Vec<u8> {
+        let mut header = format!(
+            "{{'descr': '{descr}', 'fortran_order': False, 'shape': ({}, {}), }}",
+            shape.0, shape.1
+        );
+        while (10 + header.len() + 1) % 64 != 0 {
+            header.push(' ');
+        }
+        header.push('\n');
+        let mut out = b"\x93NUMPY\x01\x00".to_vec();
+        out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        out.extend_from_slice(header.as_bytes());
+        out.extend_from_slice(data);
+        out
+    }
+
+    #[test]
+    fn columns_are_named_once_and_mapped_into_cmflows_order() {
+        let columns: PointColumns = "x,y,z,v_r,range,power,alpha,beta".parse().unwrap();
+        assert_eq!((columns.len(), columns.has_rcs()), (8, false));
+        assert!("x,y,z".parse::<PointColumns>().unwrap_err().contains("v_r"));
+        assert!("x,x,y,z,v_r".parse::<PointColumns>().unwrap_err().contains("x"));
+        assert!("x,y,z,v_r,rcs,rcs".parse::<PointColumns>().unwrap_err().contains("rcs"));
+        let dir = tempfile::tempdir().unwrap();
+        let columns: PointColumns = "rcs,x,y,z,_,v_r".parse().unwrap();
+        let path = write(dir.path(), "a.bin", &f32_bytes(&[7.0, 1.0, 2.0, 3.0, 99.0, -4.0]));
+        assert_eq!(read_point_file(&path, &columns).unwrap(), [[1.0, 2.0, 3.0, 7.0, -4.0]]);
+    }
+
+    #[test]
+    fn npy_files_of_float32_and_float64_read_like_binaries() {
+        let dir = tempfile::tempdir().unwrap();
+        let columns: PointColumns = "x,y,z,v_r".parse().unwrap();
+        let values = [1.0f32, 2.0, 3.0, -1.5, 4.0, 5.0, 6.0, 0.5];
+        let expected = vec![[1.0, 2.0, 3.0, 0.0, -1.5], [4.0, 5.0, 6.0, 0.0, 0.5]];
+        let f4 = write(dir.path(), "a.npy", &npy_bytes("<f4", (2, 4), &f32_bytes(&values)));
+        assert_eq!(read_point_file(&f4, &columns).unwrap(), expected);
+        let f8: Vec<u8> = values.iter().flat_map(|v| f64::from(*v).to_le_bytes()).collect();
+        let f8 = write(dir.path(), "b.npy", &npy_bytes("<f8", (2, 4), &f8));
+        assert_eq!(read_point_file(&f8, &columns).unwrap(), expected);
+    }
+
+    #[test]
+    fn malformed_files_are_named_with_their_problem() {
+        let dir = tempfile::tempdir().unwrap();
+        let columns: PointColumns = "x,y,z,v_r".parse().unwrap();
+        let cases: Vec<(std::path::PathBuf, &str)> = vec![
+            (write(dir.path(), "short.bin", &f32_bytes(&[1.0; 6])), "whole number"),
+            (write(dir.path(), "empty.bin", &[]), "no points"),
+            (
+                write(dir.path(), "nan.bin", &f32_bytes(&[1.0, f32::NAN, 0.0, 0.0])),
+                "non-finite",
+            ),
+            (write(dir.path(), "text.npy", b"x,y,z\n1,2,3\n"), "not a NumPy"),
+            (
+                write(dir.path(), "wide.npy", &npy_bytes("<f4", (1, 5), &f32_bytes(&[0.0; 5]))),
+                "shape",
+            ),
+            (
+                write(dir.path(), "int.npy", &npy_bytes("<i4", (1, 4), &[0; 16])),
+                "float32 or float64",
+            ),
+            (
+                write(dir.path(), "cut.npy", &npy_bytes("<f4", (2, 4), &f32_bytes(&[0.0; 5]))),
+                "reading",
+            ),
+        ];
+        for (path, needle) in cases {
+            let err = read_point_file(&path, &columns).unwrap_err().to_string();
+            assert!(
+                err.contains(needle) && err.contains(path.to_str().unwrap()),
+                "{needle}: {err}"
+            );
+        }
+        let missing = read_point_file(&dir.path().join("none.bin"), &columns).unwrap_err();
+        assert!(missing.is_missing());
+    }
+}
