@@ -470,6 +470,60 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
         "{stderr}"
     );
 
+    // The same clip as a TJ4DRadSet log: each scan rewritten in its 8 columns (RCS in Power's
+    // place) with its calibration, no images. Read through the TJ4D layout, the clip is the
+    // run of consecutive scans and every pair's ego motion is the VoD layout's, bit for bit.
+    let tj4d = dir.path().join("tj4d");
+    let log = cmflow_vod::tj4d::Tj4dLayout::new(&tj4d);
+    let vod = cmflow_vod::VodLayout::new(&radar_only);
+    let range = cmflow_vod::ClipSet::read(&radar_only.join("splits.toml"))
+        .unwrap()
+        .clip(clip)
+        .unwrap();
+    for frame in range.frames() {
+        let scan = cmflow_vod::read_radar_bin(&vod.radar_scan(frame)).unwrap();
+        let points: Vec<_> = scan
+            .points
+            .iter()
+            .map(|p| cmflow_vod::tj4d::Tj4dPoint {
+                x: p.x,
+                y: p.y,
+                z: p.z,
+                v_r: p.v_r,
+                range: (p.x * p.x + p.y * p.y + p.z * p.z).sqrt(),
+                power: p.rcs,
+                alpha: 0.0,
+                beta: 0.0,
+            })
+            .collect();
+        std::fs::create_dir_all(log.radar_scan(frame).parent().unwrap()).unwrap();
+        cmflow_vod::tj4d::write_tj4d_radar(&log.radar_scan(frame), &points).unwrap();
+        std::fs::create_dir_all(log.calib(frame).parent().unwrap()).unwrap();
+        std::fs::copy(vod.radar_calib(frame), log.calib(frame)).unwrap();
+    }
+    let tj4d_dir = dir.path().join("infer-tj4d");
+    let tj4d_clip = format!("tj4d_{:06}", range.first);
+    let from_tj4d = cmflow(&[
+        "infer",
+        "--checkpoint",
+        best.to_str().unwrap(),
+        "--layout",
+        "tj4d",
+        "--root",
+        tj4d.to_str().unwrap(),
+        "--clip",
+        &tj4d_clip,
+        "--out",
+        tj4d_dir.to_str().unwrap(),
+    ]);
+    assert!(
+        from_tj4d.status.success(),
+        "{}",
+        String::from_utf8_lossy(&from_tj4d.stderr)
+    );
+    let tj4d_lines = std::fs::read_to_string(tj4d_dir.join("predictions.jsonl")).unwrap();
+    assert_eq!(transforms(&tj4d_lines), transforms(&lines));
+
     // The store trains with every cue (odometer, LiDAR, camera).
     let run_dir = dir.path().join("run");
     let store = out.join("store");

@@ -64,6 +64,9 @@ pub const ALLOC_FLOOR: usize = 64 << 20;
 pub const NAMES: &[&str] = &[
     "radar_bin",
     "lidar_bin",
+    "tj4d_bin",
+    "tj4d_image_set",
+    "point_file_npy",
     "calib",
     "pose_json",
     "labels",
@@ -280,6 +283,20 @@ fn path_target(
     }
 }
 
+/// A float32 `.npy` of 8 points × 5 columns, as numpy 1.x writes it (format 1.0).
+fn npy_seed() -> Vec<u8> {
+    let mut header = "{'descr': '<f4', 'fortran_order': False, 'shape': (8, 5), }".to_string();
+    while !(10 + header.len() + 1).is_multiple_of(64) {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut out = b"\x93NUMPY\x01\x00".to_vec();
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    out.extend((0..40).flat_map(|i| (i as f32 * 0.5).to_le_bytes()));
+    out
+}
+
 fn err<E: std::fmt::Display>(e: E) -> String {
     e.to_string()
 }
@@ -349,6 +366,37 @@ pub fn build(name: &str, bank: &mut SeedBank) -> Result<Target, String> {
                 Format::F32Records(7),
                 seeds,
                 |p| cmflow_vod::read_radar_bin(p).map(drop).map_err(err),
+            )
+        }
+        "tj4d_bin" => {
+            let points: Vec<f32> = (0..64).map(|i| (i as f32 * 0.37).sin() * 20.0).collect();
+            let seed: Vec<u8> = points.iter().flat_map(|v| v.to_le_bytes()).collect();
+            path_target(
+                "tj4d_bin",
+                "cmflow_vod::tj4d::read_tj4d_radar",
+                "070070.bin",
+                Format::F32Records(8),
+                vec![(seed, 1)],
+                |p| cmflow_vod::tj4d::read_tj4d_radar(p).map(drop).map_err(err),
+            )
+        }
+        "tj4d_image_set" => path_target(
+            "tj4d_image_set",
+            "cmflow_vod::tj4d::read_image_set",
+            "train.txt",
+            Format::Text,
+            vec![(b"070070\n070071\n070072\n\n070110\n".to_vec(), 1)],
+            |p| cmflow_vod::tj4d::read_image_set(p).map(drop).map_err(err),
+        ),
+        "point_file_npy" => {
+            let columns: cmflow_vod::PointColumns = "x,y,z,v_r,rcs".parse().map_err(err)?;
+            path_target(
+                "point_file_npy",
+                "cmflow_vod::read_point_file (.npy)",
+                "points.npy",
+                Format::Binary,
+                vec![(npy_seed(), 1)],
+                move |p| cmflow_vod::read_point_file(p, &columns).map(drop).map_err(err),
             )
         }
         "lidar_bin" => {

@@ -46,6 +46,11 @@ fn fuzz(readers: &[&str], inputs: u64) {
 }
 
 #[test]
+fn other_radar_readers_survive_hostile_input() {
+    fuzz(&["tj4d_bin", "tj4d_image_set", "point_file_npy"], 1500);
+}
+
+#[test]
 fn vod_readers_survive_hostile_input() {
     fuzz(
         &[
@@ -129,6 +134,9 @@ fn every_reader_has_a_test_above() {
         "train_toml",
         "study_plan_toml",
         "findings_toml",
+        "tj4d_bin",
+        "tj4d_image_set",
+        "point_file_npy",
     ];
     let mut a: Vec<&str> = tested.to_vec();
     let mut b: Vec<&str> = cmflow_fuzz::NAMES.to_vec();

@@ -83,6 +83,9 @@ pub enum LabelColumns {
     TrackingGt,
     /// 17 columns (AB3DMOT tracks).
     Ab3dmot,
+    /// 15 columns: KITTI's object labels (TJ4DRadSet's `label_2`): no track id (read as −1)
+    /// and no score (read as 1).
+    KittiObject,
 }
 
 /// One labelled object.
@@ -119,17 +122,22 @@ impl ObjectLabel {
 
     /// Formats the label as one line of the given layout.
     pub fn to_line(&self, columns: LabelColumns) -> String {
-        let mut fields: Vec<String> = vec![self.class.name().to_owned(), self.track_id.to_string()];
-        if columns == LabelColumns::Ab3dmot {
-            fields.push(format!("{:?}", self.truncated));
+        let mut fields: Vec<String> = vec![self.class.name().to_owned()];
+        match columns {
+            LabelColumns::TrackingGt => fields.push(self.track_id.to_string()),
+            LabelColumns::Ab3dmot => fields.extend([self.track_id.to_string(), format!("{:?}", self.truncated)]),
+            LabelColumns::KittiObject => fields.push(format!("{:?}", self.truncated)),
         }
         let numbers = [self.occluded, self.alpha]
             .into_iter()
             .chain(self.bbox)
             .chain([self.h, self.w, self.l])
             .chain(self.location)
-            .chain([self.rotation_y, self.score]);
+            .chain([self.rotation_y]);
         fields.extend(numbers.map(|v| format!("{v:?}")));
+        if columns != LabelColumns::KittiObject {
+            fields.push(format!("{:?}", self.score));
+        }
         fields.join(" ")
     }
 }
@@ -138,11 +146,12 @@ impl ObjectLabel {
 pub fn parse_label_line(line: &str) -> std::result::Result<(ObjectLabel, LabelColumns), String> {
     let tokens: Vec<&str> = line.split_whitespace().collect();
     let (columns, offset) = match tokens.len() {
+        15 => (LabelColumns::KittiObject, 0),
         16 => (LabelColumns::TrackingGt, 0),
         17 => (LabelColumns::Ab3dmot, 1),
         n => {
             return Err(format!(
-                "label line has {n} columns, expected 16 (VoD tracking) or 17 (AB3DMOT)"
+                "label line has {n} columns, expected 16 (VoD tracking), 17 (AB3DMOT) or 15 (KITTI objects)"
             ));
         }
     };
@@ -156,7 +165,8 @@ pub fn parse_label_line(line: &str) -> std::result::Result<(ObjectLabel, LabelCo
             Err(format!("column {} is not finite: {:?}", i + 1, tokens[i]))
         }
     };
-    let track = number(1)?;
+    let kitti = columns == LabelColumns::KittiObject;
+    let track = if kitti { -1.0 } else { number(1)? };
     if track.fract() != 0.0 {
         return Err(format!("track id (column 2) is not an integer: {:?}", tokens[1]));
     }
@@ -164,7 +174,11 @@ pub fn parse_label_line(line: &str) -> std::result::Result<(ObjectLabel, LabelCo
     let label = ObjectLabel {
         class: ObjectClass::from_name(tokens[0]),
         track_id: track as i64,
-        truncated: if offset == 1 { number(2)? } else { 0.0 },
+        truncated: match columns {
+            LabelColumns::Ab3dmot => number(2)?,
+            LabelColumns::KittiObject => number(1)?,
+            LabelColumns::TrackingGt => 0.0,
+        },
         occluded: n(2)?,
         alpha: n(3)?,
         bbox: [n(4)?, n(5)?, n(6)?, n(7)?],
@@ -173,7 +187,7 @@ pub fn parse_label_line(line: &str) -> std::result::Result<(ObjectLabel, LabelCo
         l: n(10)?,
         location: [n(11)?, n(12)?, n(13)?],
         rotation_y: n(14)?,
-        score: n(15)?,
+        score: if kitti { 1.0 } else { n(15)? },
     };
     if label.h < 0.0 || label.w < 0.0 || label.l < 0.0 {
         return Err(format!("negative box size h={} w={} l={}", label.h, label.w, label.l));
@@ -223,6 +237,25 @@ mod tests {
     const GT: &str = "bicycle 1757 1 -0.515 1692.86 873.01 1935.0 1064.73 0.996 0.458 1.737 5.230 2.477 8.676 0.0274 1";
     const AB3DMOT: &str =
         "Cyclist 5339 -1.00 -1 -0.18 1238.34 904.49 825.52 1346.93 1.69 0.55 1.55 -11.90 1.68 2.16 -1.04 0.27";
+
+    #[test]
+    fn parses_kitti_object_lines_and_writes_them_back() {
+        let line = "Car 0.00 1 0.0 512.3 400.1 600.8 470.2 1.52 1.80 4.30 -3.10 1.60 22.40 0.05";
+        let (label, cols) = parse_label_line(line).unwrap();
+        assert_eq!(cols, LabelColumns::KittiObject);
+        assert_eq!(
+            (label.class.clone(), label.track_id, label.score),
+            (ObjectClass::Car, -1, 1.0)
+        );
+        assert_eq!((label.truncated, label.occluded, label.rotation_y), (0.0, 1.0, 0.05));
+        assert_eq!(label.location, [-3.10, 1.60, 22.40]);
+        assert_eq!(
+            parse_label_line(&label.to_line(LabelColumns::KittiObject)).unwrap(),
+            (label, cols)
+        );
+        let short = parse_label_line("Car 0 1 0 1 2 3 4 1 1 1 0 0 0").unwrap_err();
+        assert!(short.contains("14 columns"), "{short}");
+    }
 
     #[test]
     fn parses_both_layouts() {

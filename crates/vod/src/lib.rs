@@ -17,6 +17,7 @@ mod pointcloud;
 mod pose;
 pub mod rig;
 mod timestamps;
+pub mod tj4d;
 
 pub use calib::{read_calib, write_calib};
 pub use clips::{ClipRange, ClipSet, LOG_SPLIT_FILE, Split, builtin_cmflow_clips, clips_of_log};

@@ -159,6 +159,16 @@ fn npy_values(path: &Path, bytes: &[u8], width: usize) -> Result<Vec<f64>, VodEr
         npyz::DType::Plain(t) => t.to_string(),
         other => return Err(bad(format!("array of type {other:?}, expected float32 or float64"))),
     };
+    let item = if dtype.ends_with("f8") { 8 } else { 4 };
+    let claimed = shape[0].saturating_mul(width as u64).saturating_mul(item);
+    if claimed > bytes.len() as u64 {
+        // Checked before reading: a header's shape alone must not size an allocation.
+        return Err(bad(format!(
+            "the header says {} points ({claimed} bytes) but the file holds {} bytes",
+            shape[0],
+            bytes.len()
+        )));
+    }
     let values = match dtype.as_str() {
         "<f4" | "=f4" | ">f4" => npy.into_vec::<f32>().map(|v| v.into_iter().map(f64::from).collect()),
         "<f8" | "=f8" | ">f8" => npy.into_vec::<f64>(),
@@ -187,7 +197,7 @@ mod tests {
             "{{'descr': '{descr}', 'fortran_order': False, 'shape': ({}, {}), }}",
             shape.0, shape.1
         );
-        while (10 + header.len() + 1) % 64 != 0 {
+        while !(10 + header.len() + 1).is_multiple_of(64) {
             header.push(' ');
         }
         header.push('\n');
@@ -247,6 +257,10 @@ mod tests {
             (
                 write(dir.path(), "cut.npy", &npy_bytes("<f4", (2, 4), &f32_bytes(&[0.0; 5]))),
                 "reading",
+            ),
+            (
+                write(dir.path(), "huge.npy", &npy_bytes("<f4", (1 << 40, 4), &[])),
+                "header says",
             ),
         ];
         for (path, needle) in cases {

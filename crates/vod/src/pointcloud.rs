@@ -37,7 +37,7 @@ pub struct ScanRead<P> {
     pub dropped_non_finite: usize,
 }
 
-fn read_records<const W: usize>(path: &Path) -> Result<(Vec<[f32; W]>, usize)> {
+pub(crate) fn read_records<const W: usize>(path: &Path) -> Result<(Vec<[f32; W]>, usize)> {
     let bytes = read_bytes(path)?;
     let record = W * 4;
     if bytes.len() % record != 0 {
@@ -71,7 +71,7 @@ fn read_records<const W: usize>(path: &Path) -> Result<(Vec<[f32; W]>, usize)> {
     Ok((points, dropped))
 }
 
-fn write_records<const W: usize>(path: &Path, records: impl Iterator<Item = [f32; W]>) -> Result<()> {
+pub(crate) fn write_records<const W: usize>(path: &Path, records: impl Iterator<Item = [f32; W]>) -> Result<()> {
     let mut bytes = Vec::new();
     for r in records {
         for v in r {

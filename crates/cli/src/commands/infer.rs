@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 
-use cmflow_nn::infer::{InferProgress, RadarOnlyOptions, RadarRuntime, infer_clip, infer_two_clouds};
+use cmflow_nn::infer::{InferProgress, LogLayout, RadarOnlyOptions, RadarRuntime, infer_clip, infer_two_clouds};
 
 use super::scoring;
 use crate::logging;
@@ -16,10 +16,15 @@ pub struct Args {
     /// A checkpoint inside a training run folder (for example RUN/best.safetensors).
     #[arg(long)]
     checkpoint: PathBuf,
-    /// Log root in the View-of-Delft layout (only radar/ is read).
+    /// Log root (only the radar scans and their calibration are read).
     #[arg(long, required_unless_present = "pc1", requires = "clip")]
     root: Option<PathBuf>,
-    /// Clip name: from ROOT/splits.toml when the log has one, else the built-in CMFlow clip list.
+    /// The log's layout: vod (radar/training/velodyne) or tj4d (TJ4DRadSet's
+    /// training/velodyne, 8 columns; Power takes RCS's place).
+    #[arg(long, value_enum, default_value_t = LayoutArg::Vod)]
+    layout: LayoutArg,
+    /// Clip name. vod: from ROOT/splits.toml when the log has one, else the built-in CMFlow
+    /// clip list; tj4d: `tj4d_<first frame>`, a run of consecutive scans.
     #[arg(long, requires = "root")]
     clip: Option<String>,
     /// Instead of a log: frame 1 of a pair of clouds from any radar, a float32 binary (a record
@@ -39,7 +44,7 @@ pub struct Args {
     #[arg(long)]
     out: PathBuf,
     /// Camera image size for the field-of-view filter (SPEC §1.2); VoD's by default, so that
-    /// no camera file is read.
+    /// no camera file is read (tj4d: the frame's own image when it is there).
     #[arg(long, num_args = 2, value_names = ["WIDTH", "HEIGHT"], default_values_t = [1936u32, 1216])]
     image_size: Vec<u32>,
     /// Frame interval in seconds (the radar's 10 Hz).
@@ -60,6 +65,22 @@ pub struct Args {
     /// metres, and optionally its lateral-per-forward misalignment (`2.5` or `2.5,-0.006`).
     #[arg(long, value_parser = parse_mounting)]
     mounting: Option<cmflow_geometry::YawRateModel>,
+}
+
+/// `--layout`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum LayoutArg {
+    Vod,
+    Tj4d,
+}
+
+impl From<LayoutArg> for LogLayout {
+    fn from(layout: LayoutArg) -> Self {
+        match layout {
+            LayoutArg::Vod => LogLayout::Vod,
+            LayoutArg::Tj4d => LogLayout::Tj4d,
+        }
+    }
 }
 
 fn parse_mounting(s: &str) -> Result<cmflow_geometry::YawRateModel, String> {
@@ -114,7 +135,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let (report, what) = match (&args.root, &args.clip, &args.pc1, &args.pc2, &args.columns) {
         (Some(root), Some(clip), ..) => {
-            let report = infer_clip(&mut runtime, (root, clip), &args.out, &options, &on_progress);
+            let log = (root.as_path(), args.layout.into(), clip.as_str());
+            let report = infer_clip(&mut runtime, log, &args.out, &options, &on_progress);
             logging::clear_progress();
             let what = format!("clip {clip} of {}", root.display());
             (report.with_context(|| format!("infer {what}"))?, what)

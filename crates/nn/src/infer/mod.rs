@@ -15,8 +15,8 @@ use crate::model::{ForwardOptions, ModelConfig, Network};
 use crate::train::{TrainConfig, checkpoint};
 pub use pair_file::{decode_prediction, encode_prediction, read_prediction, write_prediction};
 pub use radar_only::{
-    InferProgress, InferReport, RadarOnlyOptions, RadarRuntime, clip_frames, infer_clip, infer_frames,
-    infer_two_clouds, radar_frame,
+    InferProgress, InferReport, LogLayout, RadarOnlyOptions, RadarRuntime, clip_frames, infer_clip, infer_frames,
+    infer_two_clouds, radar_frame, tj4d_radar_frame,
 };
 pub use sequence::SequenceRunner;
 

@@ -13,6 +13,7 @@ use burn::prelude::*;
 use cmflow_eval::{DopplerAgreement, DopplerEgoConfig, DopplerRotation, doppler_agreement};
 use cmflow_geometry::{VelocityPrior, YawRateModel};
 use cmflow_samples::{Sample, SampleInfo, filter_radar_points};
+use cmflow_vod::tj4d::{Tj4dLayout, read_tj4d_radar};
 use cmflow_vod::{FrameId, VodLayout, frame_name, read_calib, read_radar_bin, write_atomic};
 
 use super::{PairPlace, Prediction, SequenceRunner, TrainedRun, write_prediction};
@@ -163,50 +164,108 @@ impl InferReport {
     }
 }
 
-/// The frames of `clip`: from `root/splits.toml` when the log has one, else CMFlow's clip list.
-pub fn clip_frames(root: &Path, clip: &str) -> Result<Vec<FrameId>, NnError> {
-    let clips = cmflow_vod::clips_of_log(root, None)?;
-    let range = clips.clip(clip).ok_or_else(|| {
-        let split_file = root.join(cmflow_vod::LOG_SPLIT_FILE);
-        let list = if split_file.is_file() {
-            split_file.display().to_string()
-        } else {
-            "the built-in CMFlow clip list".into()
-        };
-        NnError::Config(format!("no clip {clip:?} in {list}"))
-    })?;
+/// The layout of a log `infer` reads.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum LogLayout {
+    /// View-of-Delft: `radar/training/velodyne`, clips from `splits.toml` or CMFlow's list.
+    #[default]
+    Vod,
+    /// TJ4DRadSet: `training/velodyne` (8 columns), clips as runs of consecutive scans
+    /// ([`cmflow_vod::tj4d::Tj4dLayout::clips`]).
+    Tj4d,
+}
+
+/// The frames of `clip` in the log at `root`.
+pub fn clip_frames(root: &Path, layout: LogLayout, clip: &str) -> Result<Vec<FrameId>, NnError> {
+    let (clips, list) = match layout {
+        LogLayout::Vod => {
+            let split_file = root.join(cmflow_vod::LOG_SPLIT_FILE);
+            let list = if split_file.is_file() {
+                split_file.display().to_string()
+            } else {
+                "the built-in CMFlow clip list".into()
+            };
+            (cmflow_vod::clips_of_log(root, None)?, list)
+        }
+        LogLayout::Tj4d => {
+            let clips = Tj4dLayout::new(root).clips()?;
+            (clips, format!("the runs of consecutive scans in {}", root.display()))
+        }
+    };
+    let range = clips
+        .clip(clip)
+        .ok_or_else(|| NnError::Config(format!("no clip {clip:?} in {list}")))?;
     Ok(range.frames())
 }
 
-/// The filtered radar cloud of one frame (`x y z RCS v_r`); an empty one is an error naming
-/// the scan.
+/// The filtered radar cloud of one VoD frame (`x y z RCS v_r`); an empty one is an error
+/// naming the scan.
 pub fn radar_frame(layout: &VodLayout, frame: FrameId, options: &RadarOnlyOptions) -> Result<Vec<[f32; 5]>, NnError> {
     let scan_path = layout.radar_scan(frame);
     let scan = read_radar_bin(&scan_path)?;
     let calib = read_calib(&layout.radar_calib(frame))?;
-    let points = filter_radar_points(&scan.points, &calib, options.image_size, options.z_range);
+    kept_points(&scan.points, &calib, options.image_size, options, &scan_path)
+}
+
+/// [`radar_frame`] of a TJ4DRadSet frame: Power in RCS's place, and the field of view of the
+/// frame's own image when it is there (`options.image_size` otherwise).
+pub fn tj4d_radar_frame(
+    layout: &Tj4dLayout,
+    frame: FrameId,
+    options: &RadarOnlyOptions,
+) -> Result<Vec<[f32; 5]>, NnError> {
+    let scan_path = layout.radar_scan(frame);
+    let scan = read_tj4d_radar(&scan_path)?;
+    let calib = read_calib(&layout.calib(frame))?;
+    let image = layout.image(frame);
+    let size = if image.is_file() {
+        cmflow_vod::image_size(&image)?
+    } else {
+        options.image_size
+    };
+    let points: Vec<_> = scan.points.iter().map(|p| p.radar_point()).collect();
+    kept_points(&points, &calib, size, options, &scan_path)
+}
+
+fn kept_points(
+    points: &[cmflow_vod::RadarPoint],
+    calib: &cmflow_geometry::Calibration,
+    image_size: (u32, u32),
+    options: &RadarOnlyOptions,
+    scan_path: &Path,
+) -> Result<Vec<[f32; 5]>, NnError> {
+    let points = filter_radar_points(points, calib, image_size, options.z_range);
     if points.is_empty() {
         return Err(NnError::Input {
-            path: scan_path,
+            path: scan_path.to_owned(),
             message: "no radar points left after the field-of-view filter".into(),
         });
     }
     Ok(points)
 }
 
-/// Runs `runtime` over every pair of `clip` in the log at `root`; writes what
+/// Runs `runtime` over every pair of `clip` in the log at `root` (in `layout`); writes what
 /// [`infer_frames`] writes.
 pub fn infer_clip(
     runtime: &mut RadarRuntime,
-    (root, clip): (&Path, &str),
+    (root, layout, clip): (&Path, LogLayout, &str),
     out: &Path,
     options: &RadarOnlyOptions,
     progress: &dyn Fn(InferProgress),
 ) -> Result<InferReport, NnError> {
-    let layout = VodLayout::new(root);
-    let frames = clip_frames(root, clip)?;
-    let read = |frame| radar_frame(&layout, frame, options);
-    infer_frames(runtime, (clip, &frames), read, (out, options.dt), progress)
+    let frames = clip_frames(root, layout, clip)?;
+    match layout {
+        LogLayout::Vod => {
+            let log = VodLayout::new(root);
+            let read = |frame| radar_frame(&log, frame, options);
+            infer_frames(runtime, (clip, &frames), read, (out, options.dt), progress)
+        }
+        LogLayout::Tj4d => {
+            let log = Tj4dLayout::new(root);
+            let read = |frame| tj4d_radar_frame(&log, frame, options);
+            infer_frames(runtime, (clip, &frames), read, (out, options.dt), progress)
+        }
+    }
 }
 
 /// Runs `runtime` on two clouds in no known layout (`x y z RCS v_r` points, frame 1 then frame
