@@ -524,6 +524,95 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     let tj4d_lines = std::fs::read_to_string(tj4d_dir.join("predictions.jsonl")).unwrap();
     assert_eq!(transforms(&tj4d_lines), transforms(&lines));
 
+    // Saved predictions: `infer` on the test clips, scored by `eval --predictions`, gives
+    // `eval --run`'s numbers; rewritten as the official code's --save_res JSON, the same again.
+    let clip_set = cmflow_vod::ClipSet::read(&radar_only.join("splits.toml")).unwrap();
+    let saved = dir.path().join("saved");
+    // The field of view of the log's own camera, as `prepare` read it from the images.
+    let image = cmflow_vod::VodLayout::new(out.join("sim")).image(range.first);
+    let (width, height) = cmflow_vod::image_size(&image).unwrap();
+    let (width, height) = (width.to_string(), height.to_string());
+    for (name, _) in clip_set.clips_of(cmflow_vod::Split::Test) {
+        let out = saved.join(&name);
+        let args = [
+            "--root",
+            radar_only.to_str().unwrap(),
+            "--clip",
+            &name,
+            "--out",
+            out.to_str().unwrap(),
+            "--image-size",
+            &width,
+            &height,
+        ];
+        let ran = cmflow(&[&["infer", "--checkpoint", best.to_str().unwrap()][..], &args].concat());
+        assert!(ran.status.success(), "{}", String::from_utf8_lossy(&ran.stderr));
+    }
+    let scored_summary = |predictions: &std::path::Path, format: &str| -> serde_json::Value {
+        let json = predictions.with_extension("json");
+        let args = [
+            "eval",
+            "--predictions",
+            predictions.to_str().unwrap(),
+            "--format",
+            format,
+            "--store",
+            store.to_str().unwrap(),
+            "--json",
+            json.to_str().unwrap(),
+        ];
+        let ran = cmflow(&args);
+        assert!(
+            ran.status.success(),
+            "{format}: {}",
+            String::from_utf8_lossy(&ran.stderr)
+        );
+        serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&json).unwrap()).unwrap()["summary"].clone()
+    };
+    let from_files = scored_summary(&saved, "cmflow");
+    assert_eq!(
+        from_files, summary["summary"],
+        "eval --predictions (cmflow) = eval --run"
+    );
+    let official = dir.path().join("official");
+    let test = cmflow_samples::SampleStore::new(&store)
+        .load_split(cmflow_vod::Split::Test, None)
+        .unwrap();
+    for (index, sample) in test.iter().enumerate() {
+        let pair = format!(
+            "{}_{}.safetensors",
+            cmflow_vod::frame_name(sample.info.frame1),
+            cmflow_vod::frame_name(sample.info.frame2)
+        );
+        let p = cmflow_nn::infer::read_prediction(&saved.join(&sample.info.clip).join("pairs").join(pair)).unwrap();
+        let rows = |points: &[[f32; 5]]| -> Vec<Vec<f64>> {
+            (0..3)
+                .map(|k| points.iter().map(|q| f64::from(q[k])).collect())
+                .collect()
+        };
+        let flow: Vec<Vec<f64>> = (0..3)
+            .map(|k| p.flow.iter().map(|f| f64::from(f[k])).collect())
+            .collect();
+        let t: Vec<Vec<f64>> = p
+            .radar2_from_radar1
+            .chunks(4)
+            .map(|r| r.iter().map(|&v| f64::from(v)).collect())
+            .collect();
+        let file = serde_json::json!({
+            "pc1": rows(&sample.pc1), "pc2": rows(&sample.pc2), "pred_f": flow,
+            "pred_m": p.static_mask.iter().map(|&s| if s { 1.0 } else { 0.0 }).collect::<Vec<f64>>(),
+            "pred_t": t,
+        });
+        let path = official.join(&sample.info.clip).join(format!("{index}.json"));
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(path, file.to_string()).unwrap();
+    }
+    assert_eq!(
+        scored_summary(&official, "official"),
+        from_files,
+        "official JSON = cmflow files"
+    );
+
     // The store trains with every cue (odometer, LiDAR, camera).
     let run_dir = dir.path().join("run");
     let store = out.join("store");

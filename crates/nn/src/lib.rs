@@ -10,6 +10,7 @@ pub mod loss;
 pub(crate) mod metrics;
 pub mod model;
 pub(crate) mod neighbors;
+pub mod saved_predictions;
 pub mod scoring;
 pub mod train;
 

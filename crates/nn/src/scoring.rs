@@ -9,6 +9,7 @@ use cmflow_samples::Sample;
 
 use crate::error::NnError;
 use crate::infer::load_trained;
+use crate::saved_predictions::{SavedError, SavedFormat, read_saved_predictions};
 
 /// What makes the predictions.
 #[derive(Clone, Debug)]
@@ -30,6 +31,8 @@ pub enum Method {
     /// The radar's Doppler ego motion as every point's flow, the Doppler fit's inliers as the
     /// static mask: learning-free, radar only.
     Doppler(DopplerEgoConfig),
+    /// Predictions another process saved under `dir` ([`crate::saved_predictions`]).
+    Saved { dir: PathBuf, format: SavedFormat },
 }
 
 /// A method's predictions and scores on one split.
@@ -59,6 +62,8 @@ pub enum ScoreError {
     Eval(#[from] cmflow_eval::EvalError),
     #[error("sample store: {0}")]
     Store(#[from] cmflow_samples::SampleError),
+    #[error("saved predictions: {0}")]
+    Saved(#[from] SavedError),
 }
 
 /// Runs `method` over `samples` (in store order, so CMFlow(T)'s state follows the clips) and
@@ -124,6 +129,7 @@ pub fn score(method: &Method, samples: &[Sample], tick: &dyn Fn()) -> Result<Sco
                 cmflow_eval::ego_oracle(s)
             })
             .collect(),
+        Method::Saved { dir, format } => read_saved_predictions(dir, *format, samples)?,
     };
     let seconds_per_frame = start.elapsed().as_secs_f64() / samples.len().max(1) as f64;
     let frames = samples

@@ -1,6 +1,6 @@
-//! `cmflow eval`: score a trained model on a split of a sample store (full clouds, batch 1,
-//! predicted mask; SPEC §5), with the paper's Table 1 layout, JSON, per-frame CSV and the
-//! long-term odometry of each clip.
+//! `cmflow eval`: score a trained model, or predictions saved by another process, on a split of
+//! a sample store (full clouds, batch 1, predicted mask; SPEC §5), with the paper's Table 1
+//! layout, JSON, per-frame CSV and the long-term odometry of each clip.
 
 use std::path::{Path, PathBuf};
 
@@ -8,16 +8,28 @@ use anyhow::Context;
 
 use cmflow_vod::Split;
 
+use cmflow_nn::saved_predictions::SavedFormat;
+
 use super::scoring::{self, Method, Scored};
 
 #[derive(clap::Args)]
 pub struct Args {
     /// Training run folder (uses its best.safetensors).
-    #[arg(long, conflicts_with = "checkpoint", required_unless_present = "checkpoint")]
+    #[arg(long, conflicts_with_all = ["checkpoint", "predictions"], required_unless_present_any = ["checkpoint", "predictions"])]
     run: Option<PathBuf>,
     /// A checkpoint file inside a training run folder (for example RUN/last.safetensors).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "predictions")]
     checkpoint: Option<PathBuf>,
+    /// Instead of a model: score predictions saved under this folder by another process
+    /// (`cmflow infer`'s pairs/*.safetensors, or the official code's --save_res JSON; see
+    /// --format), matched to the store's samples.
+    #[arg(long)]
+    predictions: Option<PathBuf>,
+    /// The format of --predictions: cmflow (`<f1>_<f2>.safetensors`, matched by frame ids) or
+    /// official (`<index>.json` with pc1, pred_f, pred_m, pred_t; index = the pair's place in
+    /// the split, its pc1 must be the sample's to 1e-4 m).
+    #[arg(long, value_enum, default_value_t = SavedFormatArg::Cmflow, requires = "predictions")]
+    format: SavedFormatArg,
     /// Sample store made by `cmflow prepare`.
     #[arg(long)]
     store: PathBuf,
@@ -30,6 +42,13 @@ pub struct Args {
     ego: EgoSource,
     #[command(flatten)]
     outputs: Outputs,
+}
+
+/// `--format`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum SavedFormatArg {
+    Cmflow,
+    Official,
 }
 
 /// `--ego`: whose ego motion a network's prediction uses.
@@ -109,6 +128,20 @@ pub fn report(
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(dir) = &args.predictions {
+        let samples = scoring::load_split(&args.store, args.split)?;
+        let format = match args.format {
+            SavedFormatArg::Cmflow => SavedFormat::Cmflow,
+            SavedFormatArg::Official => SavedFormat::Official,
+        };
+        let method = Method::Saved {
+            dir: dir.clone(),
+            format,
+        };
+        let name = dir.display().to_string();
+        let scored = scoring::score(&method, &samples, "eval").with_context(|| format!("evaluate {name}"))?;
+        return report(&name, &scored, &samples, &args.outputs);
+    }
     let (run, checkpoint) = model_method(args.run.as_deref(), args.checkpoint.as_deref())?;
     let samples = scoring::load_split(&args.store, args.split)?;
     let name = run
