@@ -354,6 +354,7 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     let trajectory = std::fs::read_to_string(inferred_dir.join("trajectory.csv")).unwrap();
     assert_eq!(trajectory.lines().count(), pairs + 2, "header + one pose per frame");
     assert_eq!(std::fs::read_dir(inferred_dir.join("pairs")).unwrap().count(), pairs);
+    assert!(std::fs::metadata(inferred_dir.join("trajectory.png")).unwrap().len() > 1000);
     // The same with the radar's Doppler ego motion: the rotation by registration needs no
     // mounting; the yaw-rate rotation without one is refused, saying what to give.
     let best = model.join("best.safetensors");
@@ -523,6 +524,62 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     );
     let tj4d_lines = std::fs::read_to_string(tj4d_dir.join("predictions.jsonl")).unwrap();
     assert_eq!(transforms(&tj4d_lines), transforms(&lines));
+
+    // A simulated TJ4DRadSet log (`simulate --layout tj4d`): its reader finds the clips and
+    // the split, its labels read, and `infer --layout tj4d` runs every pair with the Doppler
+    // check and a trajectory picture.
+    let tj4d_sim = dir.path().join("tj4d-sim");
+    let simulated = cmflow(&[
+        "simulate",
+        "--preset",
+        "tiny",
+        "--seed",
+        "3",
+        "--layout",
+        "tj4d",
+        "--out",
+        tj4d_sim.to_str().unwrap(),
+    ]);
+    assert!(
+        simulated.status.success(),
+        "{}",
+        String::from_utf8_lossy(&simulated.stderr)
+    );
+    let sim_log = cmflow_vod::tj4d::Tj4dLayout::new(&tj4d_sim);
+    let sim_clips = sim_log.clips().unwrap();
+    let (test_clip, test_range) = sim_clips.clips_of(cmflow_vod::Split::Test).remove(0);
+    assert!(
+        !cmflow_vod::read_labels(&sim_log.labels(test_range.first))
+            .unwrap()
+            .is_empty()
+    );
+    let sim_out = dir.path().join("infer-tj4d-sim");
+    let ran = cmflow(&[
+        "infer",
+        "--checkpoint",
+        best.to_str().unwrap(),
+        "--layout",
+        "tj4d",
+        "--root",
+        tj4d_sim.to_str().unwrap(),
+        "--clip",
+        &test_clip,
+        "--out",
+        sim_out.to_str().unwrap(),
+    ]);
+    assert!(ran.status.success(), "{}", String::from_utf8_lossy(&ran.stderr));
+    let sim_lines = std::fs::read_to_string(sim_out.join("predictions.jsonl")).unwrap();
+    assert_eq!(sim_lines.lines().count(), test_range.pairs());
+    for line in sim_lines.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert!(
+            v["doppler_agreement"]["median_residual_mps"]
+                .as_f64()
+                .is_some_and(f64::is_finite),
+            "{v}"
+        );
+    }
+    assert!(sim_out.join("trajectory.png").is_file());
 
     // Saved predictions: `infer` on the test clips, scored by `eval --predictions`, gives
     // `eval --run`'s numbers; rewritten as the official code's --save_res JSON, the same again.

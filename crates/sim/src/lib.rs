@@ -52,6 +52,7 @@ pub use error::SimError;
 pub use gt::{FrameGt, FrameMeta, ObjectGt, PointGt, read_ego_gt, read_frame_gt, read_true_pose};
 pub use preview::{PreviewFiles, write_preview};
 pub use stats::SimSummary;
+pub use writer::OutputLayout;
 
 /// Name of the split file written at the output root.
 pub const SPLIT_FILE: &str = cmflow_vod::LOG_SPLIT_FILE;
@@ -66,6 +67,17 @@ const CLIP_GAP_S: f64 = 60.0;
 pub fn simulate(
     config: &SimConfig,
     out: &Path,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<SimSummary, SimError> {
+    simulate_into(config, out, OutputLayout::Vod, progress)
+}
+
+/// [`simulate`] into `layout`: VoD's, or TJ4DRadSet's (`simulate --layout tj4d`; the same
+/// drive, its radar in TJ4D's columns, with `ImageSets/` from the split).
+pub fn simulate_into(
+    config: &SimConfig,
+    out: &Path,
+    layout: OutputLayout,
     progress: &(dyn Fn(usize, usize) + Sync),
 ) -> Result<SimSummary, SimError> {
     config.validate()?;
@@ -120,11 +132,20 @@ pub fn simulate(
     )
     .map_err(|m| SimError::InvalidConfig(vec![m]))?;
     clip_set.write(&out.join(SPLIT_FILE))?;
+    if layout == OutputLayout::Tj4d {
+        let tj4d = cmflow_vod::tj4d::Tj4dLayout::new(out);
+        for split in Split::ALL {
+            let frames: Vec<FrameId> = clip_set.clips_of(split).iter().flat_map(|(_, r)| r.frames()).collect();
+            cmflow_vod::tj4d::write_image_set(&tj4d.image_set(split), &frames)?;
+        }
+    }
     let timestamps: BTreeMap<FrameId, f64> = worlds
         .iter()
         .flat_map(|w| (0..w.n_frames).map(move |k| (w.frame_id(k), w.time_offset + w.times[k])))
         .collect();
-    write_timestamps(&VodLayout::new(out).timestamps(), &timestamps)?;
+    if layout == OutputLayout::Vod {
+        write_timestamps(&VodLayout::new(out).timestamps(), &timestamps)?;
+    }
 
     let jobs: Vec<(usize, usize)> = worlds
         .iter()
@@ -137,7 +158,10 @@ pub fn simulate(
         .par_iter()
         .map(|&(c, k)| {
             let data = frame::simulate_frame(&worlds[c], k, config, &rig);
-            writer::write_frame(out, &data, &rig, config)?;
+            match layout {
+                OutputLayout::Vod => writer::write_frame(out, &data, &rig, config)?,
+                OutputLayout::Tj4d => writer::write_tj4d_frame(out, &data, &rig)?,
+            }
             progress(done.fetch_add(1, Ordering::Relaxed) + 1, total);
             Ok(data.stats)
         })

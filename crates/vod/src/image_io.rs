@@ -14,6 +14,26 @@ pub fn image_size(path: &Path) -> Result<(u32, u32)> {
 }
 
 /// Writes an RGB image (`width × height × 3` bytes, row-major) as a JPEG of the given quality.
+/// Writes an RGB image as PNG (TJ4DRadSet's `image_2`), atomically.
+pub fn write_png(path: &Path, width: u32, height: u32, rgb: &[u8]) -> Result<()> {
+    if rgb.len() != width as usize * height as usize * 3 {
+        return Err(VodError::format(
+            path,
+            format!("image buffer has {} bytes, expected {width}×{height}×3", rgb.len()),
+        ));
+    }
+    let mut bytes = Vec::new();
+    image::ImageEncoder::write_image(
+        image::codecs::png::PngEncoder::new(&mut bytes),
+        rgb,
+        width,
+        height,
+        image::ExtendedColorType::Rgb8,
+    )
+    .map_err(|e| VodError::format(path, format!("PNG encoding failed: {e}")))?;
+    write_atomic(path, &bytes)
+}
+
 pub fn write_jpeg(path: &Path, width: u32, height: u32, rgb: &[u8], quality: u8) -> Result<()> {
     if rgb.len() != width as usize * height as usize * 3 {
         return Err(VodError::format(

@@ -24,7 +24,7 @@ pub use clips::{ClipRange, ClipSet, LOG_SPLIT_FILE, Split, builtin_cmflow_clips,
 pub use error::VodError;
 pub use flo::{FlowField, read_flo, write_flo};
 pub use fsutil::{remove_stale_temporaries, temp_path_beside, write_atomic};
-pub use image_io::{image_size, write_jpeg};
+pub use image_io::{image_size, write_jpeg, write_png};
 pub use labels::{LabelColumns, ObjectClass, ObjectLabel, parse_label_line, read_labels, write_labels};
 pub use layout::{FrameId, MAX_FRAME_ID, VodLayout, frame_name};
 pub use point_file::{PointColumn, PointColumns, read_point_file};

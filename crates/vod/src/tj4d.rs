@@ -17,7 +17,8 @@
 //!   measurement; the network reads `x y z RCS v_r` only.
 //! - **No poses, timestamps or LiDAR** in the public sample: `infer` runs on it; training and
 //!   evaluation need what it lacks.
-//! - Frame ids have six digits (`070070`); a clip is a run of consecutive ids with scans.
+//! - Frame ids have six digits (`070070`); a clip is a run of consecutive ids with scans
+//!   (or what a `splits.toml` at the root says, as the simulator writes).
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -91,41 +92,46 @@ impl Tj4dLayout {
         Ok(frames)
     }
 
-    /// The log's clips: runs of consecutive frame ids with scans, named `tj4d_<first id>`, each
-    /// in the split (`ImageSets/`) that lists its first frame; a clip no list names is in none,
-    /// and a log without `ImageSets/` has no splits.
+    /// The log's clips: `splits.toml` at the root when the log has one (cmflow's own clip
+    /// list, as for VoD; the simulator writes it), else runs of consecutive frame ids with
+    /// scans, broken where the `ImageSets/` split changes, named `tj4d_<first id>`, each in
+    /// the split that lists its frames (a log without `ImageSets/` has no splits).
     pub fn clips(&self) -> Result<ClipSet> {
+        let split_file = self.root.join(crate::LOG_SPLIT_FILE);
+        if split_file.is_file() {
+            return ClipSet::read(&split_file);
+        }
         let frames = self.scan_frames()?;
+        let mut lists = Vec::new();
+        for split in Split::ALL {
+            let path = self.image_set(split);
+            lists.push(if path.is_file() {
+                read_image_set(&path)?
+            } else {
+                Vec::new()
+            });
+        }
+        let split_of = |frame: FrameId| lists.iter().position(|l| l.binary_search(&frame).is_ok());
         let mut clips = BTreeMap::new();
+        let mut names: [Vec<String>; 3] = Default::default();
         let mut start = 0;
         for i in 1..=frames.len() {
-            if i == frames.len() || frames[i] != frames[i - 1] + 1 {
+            let run_ends =
+                i == frames.len() || frames[i] != frames[i - 1] + 1 || split_of(frames[i]) != split_of(frames[start]);
+            if run_ends {
                 let range = ClipRange {
                     first: frames[start],
                     last: frames[i - 1],
                 };
-                clips.insert(format!("tj4d_{:06}", range.first), range);
+                let name = format!("tj4d_{:06}", range.first);
+                if let Some(split) = split_of(range.first) {
+                    names[split].push(name.clone());
+                }
+                clips.insert(name, range);
                 start = i;
             }
         }
-        let mut lists = Vec::new();
-        for split in Split::ALL {
-            let path = self.image_set(split);
-            let listed = if path.is_file() {
-                read_image_set(&path)?
-            } else {
-                Vec::new()
-            };
-            lists.push(
-                clips
-                    .iter()
-                    .filter(|(_, r)| listed.binary_search(&r.first).is_ok())
-                    .map(|(name, _)| name.clone())
-                    .collect::<Vec<_>>(),
-            );
-        }
-        let [train, val, test]: [Vec<String>; 3] =
-            lists.try_into().map_err(|_| VodError::format(&self.root, "splits"))?;
+        let [train, val, test] = names;
         ClipSet::new(clips, train, val, test).map_err(|m| VodError::format(&self.root.join("ImageSets"), m))
     }
 }
@@ -161,6 +167,30 @@ impl Tj4dPoint {
             time: 0.0,
         }
     }
+}
+
+impl Tj4dPoint {
+    /// A VoD-style return in TJ4DRadSet's columns: RCS in Power's place, the range and the
+    /// horizontal (atan2(y, x)) and vertical (atan2(z, √(x² + y²))) angles from the position.
+    pub fn from_radar_point(p: &RadarPoint) -> Self {
+        let horizontal = (p.x * p.x + p.y * p.y).sqrt();
+        Self {
+            x: p.x,
+            y: p.y,
+            z: p.z,
+            v_r: p.v_r,
+            range: (horizontal * horizontal + p.z * p.z).sqrt(),
+            power: p.rcs,
+            alpha: p.y.atan2(p.x),
+            beta: p.z.atan2(horizontal),
+        }
+    }
+}
+
+/// Writes an `ImageSets/*.txt` list, six digits a line.
+pub fn write_image_set(path: &Path, frames: &[FrameId]) -> Result<()> {
+    let text: String = frames.iter().map(|f| format!("{f:06}\n")).collect();
+    crate::write_atomic(path, text.as_bytes())
 }
 
 /// Reads a TJ4DRadSet radar scan (N × 8 float32); points with a non-finite value are dropped
@@ -259,12 +289,13 @@ mod tests {
         let layout = Tj4dLayout::new(dir.path());
         let velodyne = dir.path().join("training/velodyne");
         std::fs::create_dir_all(&velodyne).unwrap();
-        for frame in [70070, 70071, 70072, 70110, 70111, 80000] {
+        for frame in [70070, 70071, 70072, 70073, 70110, 70111, 80000] {
             write_tj4d_radar(&layout.radar_scan(frame), &[point(5.0)]).unwrap();
         }
         std::fs::write(velodyne.join("notes.txt"), "ignored").unwrap();
         std::fs::create_dir_all(dir.path().join("ImageSets")).unwrap();
         std::fs::write(layout.image_set(Split::Train), "070070\n070071\n\n070072\n").unwrap();
+        std::fs::write(layout.image_set(Split::Val), "070073\n").unwrap();
         std::fs::write(layout.image_set(Split::Test), "070110\n070111\n").unwrap();
         let clips = layout.clips().unwrap();
         let range = |name: &str| clips.clip(name);
@@ -292,7 +323,23 @@ mod tests {
         );
         assert_eq!(names(Split::Train), ["tj4d_070070"]);
         assert_eq!(names(Split::Test), ["tj4d_070110"]);
-        assert!(names(Split::Val).is_empty());
+        assert_eq!(names(Split::Val), ["tj4d_070073"]);
+        // cmflow's own clip list, when the log has one, names the clips instead.
+        let own = ClipSet::new(
+            BTreeMap::from([(
+                "drive".to_string(),
+                ClipRange {
+                    first: 70070,
+                    last: 70073,
+                },
+            )]),
+            vec![],
+            vec![],
+            vec!["drive".into()],
+        )
+        .unwrap();
+        own.write(&dir.path().join(crate::LOG_SPLIT_FILE)).unwrap();
+        assert_eq!(layout.clips().unwrap(), own);
         assert!(layout.radar_scan(70070).ends_with("training/velodyne/070070.bin"));
     }
 

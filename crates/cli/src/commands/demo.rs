@@ -16,7 +16,7 @@ use cmflow_sim::{Preset, SimSummary};
 use cmflow_vod::{ClipSet, Split, write_atomic};
 
 use super::scoring::{self, Method, Scored};
-use super::simulate::{resolve_config, simulate_with_bar};
+use super::simulate::{resolve_config, simulate_once_with_bar};
 use crate::logging;
 use cmflow_eval::{DemoReport, DemoResults, MethodResult};
 
@@ -66,7 +66,7 @@ fn radar_stats_text(sim_dir: &Path) -> String {
 
 fn simulate_once(args: &Args, sim_dir: &Path) -> anyhow::Result<SimSummary> {
     let config = resolve_config(args.preset, args.seed, None)?;
-    let (summary, reused) = simulate_with_bar(&config, sim_dir, true)?;
+    let (summary, reused) = simulate_once_with_bar(&config, sim_dir)?;
     if reused {
         println!("reusing the simulated log in {}", sim_dir.display());
     }

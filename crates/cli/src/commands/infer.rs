@@ -40,7 +40,8 @@ pub struct Args {
     /// RCS feature is 0, which the model did not see in training (a warning says so).
     #[arg(long, value_parser = str::parse::<cmflow_vod::PointColumns>, requires = "pc1")]
     columns: Option<cmflow_vod::PointColumns>,
-    /// Output folder: pairs/FRAME1_FRAME2.safetensors, predictions.jsonl, trajectory.csv.
+    /// Output folder: pairs/FRAME1_FRAME2.safetensors, predictions.jsonl, trajectory.csv and
+    /// trajectory.png.
     #[arg(long)]
     out: PathBuf,
     /// Camera image size for the field-of-view filter (SPEC §1.2); VoD's by default, so that
@@ -161,6 +162,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         1e3 * report.model_seconds / report.pairs as f64,
         report.pairs as f64 / report.model_seconds.max(1e-12)
     );
+    let picture = args.out.join("trajectory.png");
+    cmflow_viz::trajectory_plot(&picture, &what, &[("predicted", report.poses.as_slice())])?;
+    println!("trajectory: {}", picture.display());
     match report.median_agreement() {
         Some((residual, share)) => println!(
             "ego motion against the radar's own Doppler (static returns, label-free): median residual {:.3} m/s, \

@@ -30,6 +30,17 @@ pub struct Args {
     /// Also draw the pictures of this frame (BEV, camera with radar points, optical flow) into OUT/preview.
     #[arg(long)]
     preview: Option<u32>,
+    /// The layout written: vod, or tj4d (TJ4DRadSet's: radar in its 8 columns, PNG images, KITTI
+    /// object labels, ImageSets/; no LiDAR, poses or timestamps, as in its public sample).
+    #[arg(long, value_enum, default_value_t = LayoutArg::Vod, conflicts_with = "preview")]
+    layout: LayoutArg,
+}
+
+/// `--layout`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum LayoutArg {
+    Vod,
+    Tj4d,
 }
 
 /// Resolves the preset and an optional override file.
@@ -41,21 +52,25 @@ pub fn resolve_config(preset: Preset, seed: u64, config: Option<&Path>) -> anyho
     })
 }
 
-/// Runs the simulator with a progress bar.
+/// Runs the simulator (VoD layout) with a progress bar.
 pub fn run_simulation(config: &SimConfig, out: &Path) -> anyhow::Result<SimSummary> {
-    Ok(simulate_with_bar(config, out, false)?.0)
+    with_bar(config, out, |progress| simulate(config, out, progress))
 }
 
-/// [`cmflow_sim::simulate`] with a progress bar; with `once`, [`cmflow_sim::simulate_once`]
-/// (`true` = the finished simulation in `out` was reused).
-pub fn simulate_with_bar(config: &SimConfig, out: &Path, once: bool) -> anyhow::Result<(SimSummary, bool)> {
+/// [`cmflow_sim::simulate_once`] with a progress bar (`true` = the finished simulation in
+/// `out` was reused).
+pub fn simulate_once_with_bar(config: &SimConfig, out: &Path) -> anyhow::Result<(SimSummary, bool)> {
+    with_bar(config, out, |progress| cmflow_sim::simulate_once(config, out, progress))
+}
+
+/// `simulate` under a progress bar of the config's frames.
+fn with_bar<T>(
+    config: &SimConfig,
+    out: &Path,
+    simulate: impl FnOnce(&(dyn Fn(usize, usize) + Sync)) -> Result<T, cmflow_sim::SimError>,
+) -> anyhow::Result<T> {
     let bar = logging::progress_bar(config.total_frames() as u64, "simulate");
-    let progress = |done: usize, _| bar.set_position(done as u64);
-    let result = if once {
-        cmflow_sim::simulate_once(config, out, &progress)
-    } else {
-        simulate(config, out, &progress).map(|summary| (summary, false))
-    };
+    let result = simulate(&|done: usize, _| bar.set_position(done as u64));
     logging::clear_progress();
     result.with_context(|| format!("simulate into {}", out.display()))
 }
@@ -66,7 +81,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         print!("{}", config.to_toml());
         return Ok(());
     };
-    let summary = run_simulation(&config, out)?;
+    let summary = match args.layout {
+        LayoutArg::Vod => run_simulation(&config, out)?,
+        LayoutArg::Tj4d => with_bar(&config, out, |progress| {
+            cmflow_sim::simulate_into(&config, out, cmflow_sim::OutputLayout::Tj4d, progress)
+        })?,
+    };
     if args.stats {
         println!("{summary}");
     } else {

@@ -149,9 +149,12 @@ pub struct InferReport {
     pub pairs: usize,
     /// Seconds in the model (and the Doppler fit), reading and writing excluded.
     pub model_seconds: f64,
-    /// Each pair's [`DopplerAgreement`] of the predicted ego motion (`None` where no static
-    /// return could be compared).
+    /// Each pair's [`DopplerAgreement`] of the predicted ego motion (`None` where no return
+    /// could be compared).
     pub agreement: Vec<Option<DopplerAgreement>>,
+    /// The chained poses (row-major, in the first radar frame), one per frame: what
+    /// `trajectory.csv` holds.
+    pub poses: Vec<[f64; 16]>,
 }
 
 impl InferReport {
@@ -353,5 +356,6 @@ pub fn infer_frames(
         pairs: transforms.len(),
         model_seconds,
         agreement,
+        poses,
     })
 }
