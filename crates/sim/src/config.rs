@@ -27,6 +27,11 @@ pub enum Preset {
     /// a half-resolution camera (968 × 608: the optical-flow cue at full resolution would take
     /// most of the half-hour budget for simulating and preparing), no exact optical flow.
     Study,
+    /// A dense 4D radar like TJ4DRadSet's (2,300–3,200 returns a frame there; here a median of
+    /// 2,300–2,700 over seeds 1–3, raw, before cmflow's field-of-view filter), ranges to 300 m:
+    /// 3 clips × 20 frames (train / val / test), small LiDAR and image. For `simulate --layout
+    /// tj4d` and training at density.
+    Tj4dLike,
 }
 
 impl std::str::FromStr for Preset {
@@ -37,8 +42,9 @@ impl std::str::FromStr for Preset {
             "demo" => Ok(Preset::Demo),
             "vod-like" | "vod_like" | "vodlike" => Ok(Preset::VodLike),
             "study" => Ok(Preset::Study),
+            "tj4d-like" | "tj4d_like" | "tj4dlike" => Ok(Preset::Tj4dLike),
             other => Err(format!(
-                "unknown preset {other:?} (expected tiny, demo, vod-like or study)"
+                "unknown preset {other:?} (expected tiny, demo, vod-like, study or tj4d-like)"
             )),
         }
     }
@@ -51,6 +57,7 @@ impl std::fmt::Display for Preset {
             Preset::Demo => "demo",
             Preset::VodLike => "vod-like",
             Preset::Study => "study",
+            Preset::Tj4dLike => "tj4d-like",
         })
     }
 }
@@ -548,6 +555,17 @@ impl SimConfig {
                 // it on with `[gt] optical_flow = true` to score an optical-flow estimator.
                 c.gt.optical_flow = false;
             }
+            Preset::Tj4dLike => {
+                c.clips.lengths = vec![20; 3];
+                c.lidar.beams = 16;
+                c.lidar.azimuth_steps = 360;
+                c.camera.scale = 0.25;
+                // Finer probing rays and a surer detection per ray: about 12 × VoD's returns.
+                c.radar.azimuth_step_deg = 0.08;
+                c.radar.elevation_step_deg = 0.4;
+                c.radar.max_detection_probability = 0.9;
+                c.radar.max_range_m = 300.0;
+            }
         }
         c
     }
@@ -876,7 +894,13 @@ mod tests {
 
     #[test]
     fn presets_are_valid_and_round_trip_through_toml() {
-        for p in [Preset::Tiny, Preset::Demo, Preset::VodLike, Preset::Study] {
+        for p in [
+            Preset::Tiny,
+            Preset::Demo,
+            Preset::VodLike,
+            Preset::Study,
+            Preset::Tj4dLike,
+        ] {
             let c = SimConfig::preset(p, 7);
             c.validate().unwrap();
             let back = SimConfig::preset(Preset::Tiny, 0)

@@ -276,3 +276,31 @@ fn optical_flow_gt_matches_the_reprojected_motion_of_static_lidar_points() {
     let p80 = errors[errors.len() * 8 / 10];
     assert!(median < 0.1 && p80 < 0.5, "median {median} px, p80 {p80} px");
 }
+
+/// `tj4d-like` is as dense as TJ4DRadSet's radar (2,300–3,200 returns a frame there), an order
+/// of magnitude above the VoD-like presets, and its TJ4D layout reads back frame for frame.
+#[test]
+fn the_tj4d_like_preset_is_dense_and_writes_the_tj4d_layout() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = SimConfig::preset(Preset::Tj4dLike, 1);
+    config.clips.lengths = vec![2, 2, 2];
+    config.gt.optical_flow = false;
+    let summary = cmflow_sim::simulate_into(&config, dir.path(), cmflow_sim::OutputLayout::Tj4d, &|_, _| {}).unwrap();
+    let [_, median, _] = summary.raw_points_per_frame;
+    assert!((1_800..=3_500).contains(&median), "{median} raw returns a frame");
+    let log = cmflow_vod::tj4d::Tj4dLayout::new(dir.path());
+    let clips = log.clips().unwrap();
+    let frames: Vec<u32> = Split::ALL
+        .iter()
+        .flat_map(|s| clips.clips_of(*s))
+        .flat_map(|(_, r)| r.frames())
+        .collect();
+    assert_eq!(frames.len(), 6);
+    for frame in frames {
+        let scan = cmflow_vod::tj4d::read_tj4d_radar(&log.radar_scan(frame)).unwrap();
+        assert!(scan.points.len() > 1_000, "frame {frame}: {}", scan.points.len());
+        read_calib(&log.calib(frame)).unwrap();
+        read_labels(&log.labels(frame)).unwrap();
+    }
+    assert!(!dir.path().join("radar").exists(), "no VoD folders in a TJ4D log");
+}

@@ -8,7 +8,7 @@ use crate::logging;
 
 #[derive(clap::Args)]
 pub struct Args {
-    /// Size of the log: tiny (seconds, for tests), demo (minutes of training data), vod-like (full rig), study (ranks methods: 14 clips, 1,032 train pairs).
+    /// Size of the log: tiny (seconds, for tests), demo (minutes of training data), vod-like (full rig), study (ranks methods: 14 clips, 1,032 train pairs), tj4d-like (a dense 4D radar, ~2,500 returns a frame).
     #[arg(long, default_value = "demo")]
     preset: Preset,
     /// Seed of every random choice; the same seed gives byte-identical output.
