@@ -141,40 +141,110 @@ fn binary_values(path: &Path, bytes: &[u8], width: usize) -> Result<Vec<f64>, Vo
         .collect())
 }
 
+/// The header of a NumPy `.npy` file (format versions 1–3): its element type, order, shape,
+/// and where the data starts.
+struct NpyHeader {
+    descr: String,
+    fortran_order: bool,
+    shape: Vec<u64>,
+    data_offset: usize,
+}
+
+/// Parses the fixed `.npy` header: magic, version, header length, then a Python dict literal
+/// with the keys `descr`, `fortran_order` and `shape`. Written here rather than taken from a
+/// crate: the one maintained reader (`npyz`) brings a Python-literal parser and a
+/// stack-switching crate with assembly into the lowest reader crate, for three keys.
+fn npy_header(bytes: &[u8]) -> Result<NpyHeader, String> {
+    let rest = bytes.strip_prefix(b"\x93NUMPY").ok_or("no .npy magic (\\x93NUMPY)")?;
+    let (length, offset): (usize, usize) = match rest {
+        [1, _, a, b, ..] => (usize::from(u16::from_le_bytes([*a, *b])), 10),
+        [2 | 3, _, a, b, c, d, ..] => (u32::from_le_bytes([*a, *b, *c, *d]) as usize, 12),
+        [major, ..] => return Err(format!("format version {major} (expected 1, 2 or 3)")),
+        [] => return Err("the file ends after its magic".into()),
+    };
+    let text = bytes
+        .get(offset..offset.saturating_add(length))
+        .ok_or("the header is cut short")?;
+    let text = std::str::from_utf8(text).map_err(|_| "the header is not text")?;
+    let value = |key: &str| -> Result<&str, String> {
+        let at = text
+            .find(&format!("'{key}'"))
+            .ok_or(format!("the header has no '{key}'"))?;
+        let after = text[at + key.len() + 2..].trim_start();
+        after
+            .strip_prefix(':')
+            .map(str::trim_start)
+            .ok_or(format!("'{key}' has no value"))
+    };
+    let descr = value("descr")?;
+    let descr = descr
+        .strip_prefix('\'')
+        .and_then(|d| d.split('\'').next())
+        .ok_or("'descr' is not a quoted type")?
+        .to_string();
+    let fortran_order = value("fortran_order")?.starts_with("True");
+    let shape = value("shape")?;
+    let inner = shape
+        .strip_prefix('(')
+        .and_then(|s| s.split(')').next())
+        .ok_or("'shape' is not a tuple")?;
+    let shape = inner
+        .split(',')
+        .map(str::trim)
+        .filter(|t| !t.is_empty())
+        .map(|t| {
+            t.parse::<u64>()
+                .map_err(|_| format!("shape entry {t:?} is not a count"))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(NpyHeader {
+        descr,
+        fortran_order,
+        shape,
+        data_offset: offset + length,
+    })
+}
+
 fn npy_values(path: &Path, bytes: &[u8], width: usize) -> Result<Vec<f64>, VodError> {
     let bad = |message: String| VodError::format(path, message);
-    let npy = npyz::NpyFile::new(bytes).map_err(|e| bad(format!("not a NumPy .npy file: {e}")))?;
-    let shape = npy.shape().to_vec();
+    let header = npy_header(bytes).map_err(|e| bad(format!("not a NumPy .npy file: {e}")))?;
+    let shape = &header.shape;
     if shape.len() != 2 || shape[1] != width as u64 {
         return Err(bad(format!(
             "array of shape {shape:?}, expected (points, {width}) for the {width} columns given"
         )));
     }
-    if npy.order() != npyz::Order::C {
+    if header.fortran_order {
         return Err(bad(
             "a Fortran-order array; save it in C order (numpy.ascontiguousarray)".into(),
         ));
     }
-    let dtype = match npy.dtype() {
-        npyz::DType::Plain(t) => t.to_string(),
-        other => return Err(bad(format!("array of type {other:?}, expected float32 or float64"))),
-    };
-    let item = if dtype.ends_with("f8") { 8 } else { 4 };
-    let claimed = shape[0].saturating_mul(width as u64).saturating_mul(item);
-    if claimed > bytes.len() as u64 {
-        // Checked before reading: a header's shape alone must not size an allocation.
-        return Err(bad(format!(
-            "the header says {} points ({claimed} bytes) but the file holds {} bytes",
-            shape[0],
-            bytes.len()
-        )));
-    }
-    let values = match dtype.as_str() {
-        "<f4" | "=f4" | ">f4" => npy.into_vec::<f32>().map(|v| v.into_iter().map(f64::from).collect()),
-        "<f8" | "=f8" | ">f8" => npy.into_vec::<f64>(),
+    let (item, big_endian) = match header.descr.as_str() {
+        "<f4" | "=f4" => (4, false),
+        ">f4" => (4, true),
+        "<f8" | "=f8" => (8, false),
+        ">f8" => (8, true),
         other => return Err(bad(format!("array of type {other}, expected float32 or float64"))),
     };
-    values.map_err(|e| bad(format!("reading the array: {e}")))
+    let data = &bytes[header.data_offset.min(bytes.len())..];
+    let claimed = shape[0].saturating_mul(width as u64).saturating_mul(item as u64);
+    if claimed != data.len() as u64 {
+        // Checked before reading: a header's shape alone never sizes an allocation.
+        return Err(bad(format!(
+            "the header says {} points ({claimed} bytes of data) but the file holds {} bytes of data",
+            shape[0],
+            data.len()
+        )));
+    }
+    let number = |b: &[u8]| -> f64 {
+        match (item, big_endian) {
+            (4, false) => f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+            (4, true) => f64::from(f32::from_be_bytes([b[0], b[1], b[2], b[3]])),
+            (_, false) => f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]),
+            (_, true) => f64::from_be_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]),
+        }
+    };
+    Ok(data.chunks_exact(item).map(number).collect())
 }
 
 #[cfg(test)]
@@ -232,12 +302,18 @@ mod tests {
         let f8: Vec<u8> = values.iter().flat_map(|v| f64::from(*v).to_le_bytes()).collect();
         let f8 = write(dir.path(), "b.npy", &npy_bytes("<f8", (2, 4), &f8));
         assert_eq!(read_point_file(&f8, &columns).unwrap(), expected);
+        let be: Vec<u8> = values.iter().flat_map(|v| f64::from(*v).to_be_bytes()).collect();
+        let be = write(dir.path(), "c.npy", &npy_bytes(">f8", (2, 4), &be));
+        assert_eq!(read_point_file(&be, &columns).unwrap(), expected);
     }
 
     #[test]
     fn malformed_files_are_named_with_their_problem() {
         let dir = tempfile::tempdir().unwrap();
         let columns: PointColumns = "x,y,z,v_r".parse().unwrap();
+        let mut fortran = npy_bytes("<f4", (1, 4), &f32_bytes(&[0.0; 4]));
+        let at = fortran.windows(5).position(|w| w == b"False").unwrap();
+        fortran.splice(at..at + 5, *b"True ");
         let cases: Vec<(std::path::PathBuf, &str)> = vec![
             (write(dir.path(), "short.bin", &f32_bytes(&[1.0; 6])), "whole number"),
             (write(dir.path(), "empty.bin", &[]), "no points"),
@@ -256,8 +332,10 @@ mod tests {
             ),
             (
                 write(dir.path(), "cut.npy", &npy_bytes("<f4", (2, 4), &f32_bytes(&[0.0; 5]))),
-                "reading",
+                "header says 2 points",
             ),
+            (write(dir.path(), "v9.npy", b"\x93NUMPY\x09\x00"), "format version 9"),
+            (write(dir.path(), "fortran.npy", &fortran), "Fortran"),
             (
                 write(dir.path(), "huge.npy", &npy_bytes("<f4", (1 << 40, 4), &[])),
                 "header says",
