@@ -502,27 +502,28 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
         std::fs::create_dir_all(log.calib(frame).parent().unwrap()).unwrap();
         std::fs::copy(vod.radar_calib(frame), log.calib(frame)).unwrap();
     }
-    let tj4d_dir = dir.path().join("infer-tj4d");
+    // `infer --layout tj4d` on a clip of the log at `root`, into `out`: its predictions.jsonl.
+    let infer_tj4d = |root: &std::path::Path, clip: &str, out: &std::path::Path| -> String {
+        let args = [
+            "--root",
+            root.to_str().unwrap(),
+            "--clip",
+            clip,
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        let ran = cmflow(
+            &[
+                &["infer", "--checkpoint", best.to_str().unwrap(), "--layout", "tj4d"][..],
+                &args,
+            ]
+            .concat(),
+        );
+        assert!(ran.status.success(), "{}", String::from_utf8_lossy(&ran.stderr));
+        std::fs::read_to_string(out.join("predictions.jsonl")).unwrap()
+    };
     let tj4d_clip = format!("tj4d_{:06}", range.first);
-    let from_tj4d = cmflow(&[
-        "infer",
-        "--checkpoint",
-        best.to_str().unwrap(),
-        "--layout",
-        "tj4d",
-        "--root",
-        tj4d.to_str().unwrap(),
-        "--clip",
-        &tj4d_clip,
-        "--out",
-        tj4d_dir.to_str().unwrap(),
-    ]);
-    assert!(
-        from_tj4d.status.success(),
-        "{}",
-        String::from_utf8_lossy(&from_tj4d.stderr)
-    );
-    let tj4d_lines = std::fs::read_to_string(tj4d_dir.join("predictions.jsonl")).unwrap();
+    let tj4d_lines = infer_tj4d(&tj4d, &tj4d_clip, &dir.path().join("infer-tj4d"));
     assert_eq!(transforms(&tj4d_lines), transforms(&lines));
 
     // A simulated TJ4DRadSet log (`simulate --layout tj4d`): its reader finds the clips and
@@ -554,21 +555,7 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
             .is_empty()
     );
     let sim_out = dir.path().join("infer-tj4d-sim");
-    let ran = cmflow(&[
-        "infer",
-        "--checkpoint",
-        best.to_str().unwrap(),
-        "--layout",
-        "tj4d",
-        "--root",
-        tj4d_sim.to_str().unwrap(),
-        "--clip",
-        &test_clip,
-        "--out",
-        sim_out.to_str().unwrap(),
-    ]);
-    assert!(ran.status.success(), "{}", String::from_utf8_lossy(&ran.stderr));
-    let sim_lines = std::fs::read_to_string(sim_out.join("predictions.jsonl")).unwrap();
+    let sim_lines = infer_tj4d(&tj4d_sim, &test_clip, &sim_out);
     assert_eq!(sim_lines.lines().count(), test_range.pairs());
     for line in sim_lines.lines() {
         let v: serde_json::Value = serde_json::from_str(line).unwrap();

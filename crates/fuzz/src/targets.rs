@@ -283,18 +283,10 @@ fn path_target(
     }
 }
 
-/// A float32 `.npy` of 8 points × 5 columns, as numpy 1.x writes it (format 1.0).
+/// A float32 `.npy` of 8 points × 5 columns, as numpy writes it.
 fn npy_seed() -> Vec<u8> {
-    let mut header = "{'descr': '<f4', 'fortran_order': False, 'shape': (8, 5), }".to_string();
-    while !(10 + header.len() + 1).is_multiple_of(64) {
-        header.push(' ');
-    }
-    header.push('\n');
-    let mut out = b"\x93NUMPY\x01\x00".to_vec();
-    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-    out.extend_from_slice(header.as_bytes());
-    out.extend((0..40).flat_map(|i| (i as f32 * 0.5).to_le_bytes()));
-    out
+    let data: Vec<u8> = (0..40).flat_map(|i| (i as f32 * 0.5).to_le_bytes()).collect();
+    cmflow_vod::testing::npy_bytes("<f4", (8, 5), &data)
 }
 
 fn err<E: std::fmt::Display>(e: E) -> String {

@@ -43,6 +43,24 @@ pub mod testing {
     use std::io::Write;
     use std::path::{Path, PathBuf};
 
+    /// A NumPy `.npy` file (format 1.0, C order) of `shape` with `descr` (`<f4`, `>f8`…) over
+    /// the raw `data`, as numpy writes it: for the point-file tests and the fuzz seeds.
+    pub fn npy_bytes(descr: &str, shape: (usize, usize), data: &[u8]) -> Vec<u8> {
+        let mut header = format!(
+            "{{'descr': '{descr}', 'fortran_order': False, 'shape': ({}, {}), }}",
+            shape.0, shape.1
+        );
+        while !(10 + header.len() + 1).is_multiple_of(64) {
+            header.push(' ');
+        }
+        header.push('\n');
+        let mut out = b"\x93NUMPY\x01\x00".to_vec();
+        out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+        out.extend_from_slice(header.as_bytes());
+        out.extend_from_slice(data);
+        out
+    }
+
     /// Set (to anything but `0` or empty) to make a missing shared data folder fail the
     /// real-data tests instead of skipping them; `.ci/run` sets it, since CI has the folder.
     pub const REQUIRE_SHARED_VAR: &str = "CMFLOW_REQUIRE_SHARED";

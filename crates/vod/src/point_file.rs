@@ -250,6 +250,7 @@ fn npy_values(path: &Path, bytes: &[u8], width: usize) -> Result<Vec<f64>, VodEr
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::testing::npy_bytes;
 
     fn write(dir: &Path, name: &str, bytes: &[u8]) -> std::path::PathBuf {
         let path = dir.join(name);
@@ -259,23 +260,6 @@ mod tests {
 
     fn f32_bytes(values: &[f32]) -> Vec<u8> {
         values.iter().flat_map(|v| v.to_le_bytes()).collect()
-    }
-
-    /// A version-1.0 `.npy` file, as numpy writes it.
-    fn npy_bytes(descr: &str, shape: (usize, usize), data: &[u8]) -> Vec<u8> {
-        let mut header = format!(
-            "{{'descr': '{descr}', 'fortran_order': False, 'shape': ({}, {}), }}",
-            shape.0, shape.1
-        );
-        while !(10 + header.len() + 1).is_multiple_of(64) {
-            header.push(' ');
-        }
-        header.push('\n');
-        let mut out = b"\x93NUMPY\x01\x00".to_vec();
-        out.extend_from_slice(&(header.len() as u16).to_le_bytes());
-        out.extend_from_slice(header.as_bytes());
-        out.extend_from_slice(data);
-        out
     }
 
     #[test]
