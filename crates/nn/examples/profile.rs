@@ -2,7 +2,8 @@
 //! iteration's time. Modes: `infer` (neighbours + forward, plain device), `train` (neighbours,
 //! forward, backward, Adam), `stages` / `stages-infer` (encoder 1, cost volume, encoder 2,
 //! heads, backward; dense global features), `enc1` (each encoder-1 scale, forward and backward).
-//! The allocator is tuned as in `train` unless `NO_TUNE` is set.
+//! The allocator is tuned as in `train` unless `NO_TUNE` is set; `POINTS` sets the cloud size
+//! (default 256).
 //!
 //! `cargo run --release -p cmflow-nn --features profiling --example profile -- train paper 16 3`
 
@@ -25,13 +26,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let batch: usize = a.get(3).map_or(Ok(16), |s| s.parse())?;
     let iters: usize = a.get(4).map_or(Ok(3), |s| s.parse())?;
     let direct = a.iter().any(|s| s == "direct");
+    let points: usize = std::env::var("POINTS").map_or(Ok(256), |s| s.parse())?;
     let cfg = ModelConfig::new(ModelKind::Cmflow, size);
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let c1: Vec<Vec<[f32; 5]>> = (0..batch)
-        .map(|_| cmflow_nn::bench::random_cloud(&mut rng, 256))
+        .map(|_| cmflow_nn::bench::random_cloud(&mut rng, points))
         .collect();
     let c2: Vec<Vec<[f32; 5]>> = (0..batch)
-        .map(|_| cmflow_nn::bench::random_cloud(&mut rng, 256))
+        .map(|_| cmflow_nn::bench::random_cloud(&mut rng, points))
         .collect();
     let r1: Vec<&[[f32; 5]]> = c1.iter().map(Vec::as_slice).collect();
     let r2: Vec<&[[f32; 5]]> = c2.iter().map(Vec::as_slice).collect();
@@ -44,7 +46,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let ad = base.autodiff();
         let net = cfg.init(1, &ad);
         let x = pair_input(&r1, &r2, &vec![0.1; batch], &cfg.neighbor_spec(), &ad)?;
-        let (b, n) = (batch, 256);
+        let (b, n) = (batch, points);
         let xyz1 = x.pos1.clone().reshape([b * n, 3]);
         let ft1 = x.feat1.clone().reshape([b * n, 3]);
         let xf = Tensor::cat(vec![xyz1.clone(), ft1.clone()], 1);
@@ -76,7 +78,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let sync = |t: &Tensor<2>| {
                 let _ = t.clone().slice([0..1, 0..1]).into_data();
             };
-            let (b, n) = (batch, 256);
+            let (b, n) = (batch, points);
             let t0 = Instant::now();
             let xyz1 = x.pos1.clone().reshape([b * n, 3]);
             let xyz2 = x.pos2.clone().reshape([b * n, 3]);

@@ -1,6 +1,6 @@
-//! Timing of one training step (neighbours + forward + backward + Adam, batch `B`) and of
-//! batch-1 inference, in the factorised and the direct (unfactorised first layer) formulation,
-//! on random clouds. All times are medians over `iters` runs after `warmup` runs.
+//! Timing of one training step (neighbours + forward + the self-supervised losses + backward +
+//! Adam, batch `B`) and of batch-1 inference, in the factorised and the direct (unfactorised
+//! first layer) formulation, on random clouds. All times are medians over `iters` runs after `warmup` runs.
 //!
 //! Achieved GFLOP/s are computed from the network's multiply–accumulate count per frame pair
 //! ([`macs_per_pair`], counted analytically from the layer shapes of the factorised form; a
@@ -14,7 +14,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::batch::pair_input;
+use crate::batch::{pair_input, tensor2, tensor3};
 use crate::error::NnError;
 use crate::model::{ForwardOptions, ModelConfig, ModelKind, Network, SizePreset};
 use crate::train::DeviceChoice;
@@ -73,6 +73,11 @@ pub struct BenchReport {
     /// wall time (`None` where the platform does not report CPU time).
     #[serde(default)]
     pub train_cores_used: Option<f64>,
+    /// The process's peak resident memory (Linux `VmHWM`) at the end of the factorised training
+    /// steps, the first thing measured, in MiB: an upper bound of one step's memory (it also
+    /// counts the network, Adam's state and the clouds). `None` where the platform does not say.
+    #[serde(default)]
+    pub train_peak_mib: Option<f64>,
     /// The direct formulation's times (`None` with `factorised_only`).
     pub infer_direct_ms: Option<f64>,
     pub train_step_direct_ms: Option<f64>,
@@ -174,12 +179,52 @@ pub fn macs_per_pair(cfg: &ModelConfig, n: usize) -> u64 {
     enc1 + cost + enc2 + flow_head + motion_head + gru
 }
 
-fn train_loss(out: crate::model::Output) -> Tensor<1> {
-    let mut loss = out.flow.square().mean();
-    if let Some(p) = out.static_prob {
-        loss = loss + p.mean();
+/// The self-supervised losses of SPEC §3.1 (Soft Chamfer, smoothness, radial displacement) with
+/// their targets built on the host as training builds them: a training step's real loss work,
+/// less the cross-modal terms (which need a store's labels).
+fn train_loss(out: &crate::model::Output, clouds: &BenchClouds, device: &Device) -> Tensor<1> {
+    use crate::loss::targets::{SMOOTH_K, density_masks, smooth_neighbors};
+    let xyz = |c: &[[f32; 5]]| -> Vec<[f32; 3]> { c.iter().map(|p| [p[0], p[1], p[2]]).collect() };
+    let p1: Vec<Vec<[f32; 3]>> = clouds.pc1.iter().map(|c| xyz(c)).collect();
+    let p2: Vec<Vec<[f32; 3]>> = clouds.pc2.iter().map(|c| xyz(c)).collect();
+    let (b, n) = (p1.len(), p1[0].len());
+    let (mut mask1, mut mask2, mut idx, mut weights) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for (s, (a, c)) in p1.iter().zip(&p2).enumerate() {
+        let (m1, m2) = density_masks(a, c);
+        mask1.push(m1);
+        mask2.push(m2);
+        let (i, w) = smooth_neighbors(a);
+        idx.extend(i.into_iter().map(|j| (j as usize + s * n) as i64));
+        weights.extend(w);
     }
-    loss
+    let units: Vec<Vec<[f32; 3]>> = p1
+        .iter()
+        .map(|c| c.iter().map(|&p| crate::batch::unit(p)).collect())
+        .collect();
+    let radial_target: Vec<Vec<f32>> = clouds
+        .pc1
+        .iter()
+        .zip(&clouds.dts)
+        .map(|(c, dt)| c.iter().map(|p| p[4] * dt).collect())
+        .collect();
+    let pos1 = tensor3(&p1, device);
+    let chamfer = crate::loss::chamfer(
+        pos1 + out.flow.clone(),
+        tensor3(&p2, device),
+        tensor2(&mask1, device),
+        tensor2(&mask2, device),
+    );
+    let smooth = crate::loss::smoothness(
+        out.flow.clone(),
+        Tensor::from_data(TensorData::new(idx, [b * n * SMOOTH_K]), device),
+        Tensor::from_data(TensorData::new(weights, [b * n, SMOOTH_K]), device),
+    );
+    let radial = crate::loss::radial(
+        out.flow.clone(),
+        tensor3(&units, device),
+        tensor2(&radial_target, device),
+    );
+    chamfer + smooth + radial
 }
 
 /// The batch every measurement runs on (inference takes its first pair).
@@ -189,8 +234,18 @@ struct BenchClouds<'a> {
     dts: Vec<f32>,
 }
 
-/// Times one formulation on `device`: (training step ms, inference ms, trainable parameters,
-/// cores busy during the timed training steps).
+/// One formulation's measurements.
+struct Timings {
+    train_ms: f64,
+    infer_ms: f64,
+    params: usize,
+    /// Cores busy during the timed training steps.
+    cores: Option<f64>,
+    /// Peak resident memory after the training steps, MiB.
+    peak_mib: Option<f64>,
+}
+
+/// Times one formulation on `device`.
 fn time_formulation(
     cfg: &BenchConfig,
     mcfg: &ModelConfig,
@@ -198,7 +253,7 @@ fn time_formulation(
     device: &Device,
     direct: bool,
     progress: &dyn Fn(&str),
-) -> Result<(f64, f64, usize, Option<f64>), NnError> {
+) -> Result<Timings, NnError> {
     let name = if direct { "direct" } else { "factorised" };
     let spec = mcfg.neighbor_spec();
     let (r1, r2, dts) = (&clouds.pc1, &clouds.pc2, &clouds.dts);
@@ -219,7 +274,8 @@ fn time_formulation(
         }
         let t0 = Instant::now();
         let x = pair_input(r1, r2, dts, &spec, &ad)?;
-        let loss = train_loss(net.forward(mcfg, &x, &opts));
+        let out = net.forward(mcfg, &x, &opts);
+        let loss = train_loss(&out, clouds, &ad);
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         net = optim.step(1e-3, net, grads);
         // Wait for the update (flex is eager; a GPU queues work until a read).
@@ -229,6 +285,7 @@ fn time_formulation(
         }
     }
     let cores = cpu.cores_used();
+    let peak_mib = peak_resident_bytes().map(|b| b as f64 / (1u64 << 20) as f64);
     let train = median(times);
     let cores_text = cores.map_or(String::new(), |c| format!(", {c:.2} cores busy"));
     progress(&format!(
@@ -252,7 +309,27 @@ fn time_formulation(
         "{:?} {name}: inference (B=1, N={}) {infer:.1} ms",
         cfg.size, cfg.points
     ));
-    Ok((train, infer, params, cores))
+    Ok(Timings {
+        train_ms: train,
+        infer_ms: infer,
+        params,
+        cores,
+        peak_mib,
+    })
+}
+
+/// The process's peak resident set so far (`VmHWM` of `/proc/self/status`), in bytes.
+fn peak_resident_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: u64 = line
+        .trim_start_matches("VmHWM:")
+        .trim()
+        .trim_end_matches("kB")
+        .trim()
+        .parse()
+        .ok()?;
+    Some(kib * 1024)
 }
 
 /// Wall time and this process's CPU time (user + system, all threads) since `start`.
@@ -322,7 +399,6 @@ pub fn run_bench(cfg: &BenchConfig, progress: &dyn Fn(&str)) -> Result<BenchRepo
     } else {
         Some(time_formulation(cfg, &mcfg, &clouds, &base, true, progress)?)
     };
-    let (train_factorised, infer_factorised, params, cores) = factorised;
     let macs = macs_per_pair(&mcfg, cfg.points);
     let gflop = 2.0 * macs as f64 * 1e-9;
     Ok(BenchReport {
@@ -332,15 +408,16 @@ pub fn run_bench(cfg: &BenchConfig, progress: &dyn Fn(&str)) -> Result<BenchRepo
         batch: cfg.batch,
         iters: cfg.iters,
         threads: rayon::current_num_threads(),
-        infer_ms: infer_factorised,
-        train_step_ms: train_factorised,
-        infer_direct_ms: direct.map(|(_, infer, _, _)| infer),
-        train_step_direct_ms: direct.map(|(train, _, _, _)| train),
-        train_cores_used: cores,
+        infer_ms: factorised.infer_ms,
+        train_step_ms: factorised.train_ms,
+        infer_direct_ms: direct.as_ref().map(|t| t.infer_ms),
+        train_step_direct_ms: direct.as_ref().map(|t| t.train_ms),
+        train_cores_used: factorised.cores,
+        train_peak_mib: factorised.peak_mib,
         macs_per_pair: macs,
-        infer_gflops: gflop / (infer_factorised * 1e-3),
-        train_gflops: 3.0 * gflop * cfg.batch as f64 / (train_factorised * 1e-3),
-        trainable_params: params,
+        infer_gflops: gflop / (factorised.infer_ms * 1e-3),
+        train_gflops: 3.0 * gflop * cfg.batch as f64 / (factorised.train_ms * 1e-3),
+        trainable_params: factorised.params,
         device: device_name,
     })
 }

@@ -80,6 +80,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         report.infer_gflops,
         report.train_gflops
     );
+    if let Some(peak) = report.train_peak_mib {
+        println!("training step: peak resident memory {peak:.0} MiB (the process's, after the factorised steps)");
+    }
     if let Some(cores) = report.train_cores_used {
         println!(
             "training step: {cores:.2} of {} cores busy (process CPU time / wall time)",

@@ -9,6 +9,7 @@ pub mod targets;
 
 use burn::prelude::*;
 use burn::tensor::activation::{log_sigmoid, relu};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::model::Output;
@@ -286,7 +287,9 @@ fn masked_mean(x: Tensor<2>, w: Tensor<2>) -> Tensor<1> {
     num / den
 }
 
-/// `[B, N, 3]`, `[B, M, 3]` → `[B, N, M]` squared distances between every pair of points.
+/// `[B, N, 3]`, `[B, M, 3]` → `[B, N, M]` squared distances between every pair of points: the
+/// dense definition [`nearest_squared_distances`] is tested against.
+#[cfg(test)]
 pub(crate) fn squared_distances(a: Tensor<3>, b: Tensor<3>) -> Tensor<3> {
     let [batch, n, _] = a.dims();
     let [_, m, _] = b.dims();
@@ -296,14 +299,40 @@ pub(crate) fn squared_distances(a: Tensor<3>, b: Tensor<3>) -> Tensor<3> {
         .reshape([batch, n, m])
 }
 
+/// `[B, N]`: every point of `a` (`[B, N, 3]`) to its nearest point of `b` (`[B, M, 3]`),
+/// squared — `min_j ‖a_i − b_j‖²` without the dense `[B, N, M]` matrix. The nearest point is
+/// found on the host (outside autodiff, as the gradient of a minimum flows through its argmin
+/// only) and only that pair enters the graph, so time and memory grow as B · (N + M): the same
+/// value and gradient as the dense minimum, ties aside.
+pub(crate) fn nearest_squared_distances(a: Tensor<3>, b: Tensor<3>) -> Tensor<2> {
+    let [batch, n, _] = a.dims();
+    let [_, m, _] = b.dims();
+    let (a_host, b_host) = (self_supervised::host_clouds(&a), self_supervised::host_clouds(&b));
+    let rows: Vec<i64> = a_host
+        .par_iter()
+        .zip(&b_host)
+        .enumerate()
+        .map(|(bi, (qa, qb))| {
+            crate::neighbors::knn(qa, qb, 1)
+                .into_iter()
+                .map(|j| (bi * m + j as usize) as i64)
+                .collect::<Vec<_>>()
+        })
+        .collect::<Vec<_>>()
+        .concat();
+    let rows = Tensor::<1, Int>::from_data(TensorData::new(rows, [batch * n]), &a.device());
+    let nearest = b.reshape([batch * m, 3]).select(0, rows); // [B·N, 3]
+    (a.reshape([batch * n, 3]) - nearest)
+        .square()
+        .sum_dim(1)
+        .reshape([batch, n])
+}
+
 /// Soft Chamfer L_sc (SPEC §3.1). `warped`: `[B, N, 3]`, `pos2`: `[B, M, 3]`, masks `[B, N]`,
 /// `[B, M]` (density inliers of the unwarped clouds).
 pub fn chamfer(warped: Tensor<3>, pos2: Tensor<3>, mask1: Tensor<2>, mask2: Tensor<2>) -> Tensor<1> {
-    let [b, n, _] = warped.dims();
-    let [_, m, _] = pos2.dims();
-    let d = squared_distances(warped, pos2); // [B, N, M]
-    let d1 = d.clone().min_dim(2).reshape([b, n]); // [B, N]
-    let d2 = d.min_dim(1).reshape([b, m]); // [B, M]
+    let d1 = nearest_squared_distances(warped.clone(), pos2.clone()); // [B, N]
+    let d2 = nearest_squared_distances(pos2, warped); // [B, M]
     (relu(d1 - 0.01) * mask1).mean() + (relu(d2 - 0.01) * mask2).mean()
 }
 

@@ -29,7 +29,7 @@
 
 use burn::prelude::*;
 
-use super::{LossTerms, squared_distances};
+use super::{LossTerms, nearest_squared_distances};
 use crate::batch::tensor3;
 use crate::model::Output;
 use crate::neighbors::knn;
@@ -158,7 +158,7 @@ pub fn interpolated_laplacian(queries: &[[f32; 3]], target: &[[f32; 3]]) -> Vec<
 
 /// `mean_i min_j ‖w_i − q_j‖²`: JGWTF's nearest-neighbour loss (`[B, N, 3]`, `[B, M, 3]`).
 pub fn nearest_neighbor_loss(warped: Tensor<3>, pos2: Tensor<3>) -> Tensor<1> {
-    squared_distances(warped, pos2).min_dim(2).mean()
+    nearest_squared_distances(warped, pos2).mean()
 }
 
 /// `mean ‖a_i + g_i − p_i‖²`: JGWTF's cycle loss, with `anchored` a, the backward flow g from
@@ -169,8 +169,7 @@ pub fn cycle_loss(anchored: Tensor<3>, backward_flow: Tensor<3>, pos1: Tensor<3>
 
 /// PointPWC's Chamfer: `mean_i min_j d² + mean_j min_i d²`, squared, both ways, untruncated.
 pub fn full_chamfer(warped: Tensor<3>, pos2: Tensor<3>) -> Tensor<1> {
-    let d = squared_distances(warped, pos2); // [B, N, M]
-    d.clone().min_dim(2).mean() + d.min_dim(1).mean()
+    nearest_squared_distances(warped.clone(), pos2.clone()).mean() + nearest_squared_distances(pos2, warped).mean()
 }
 
 /// `mean_{i, k} ‖f_{j(i,k)} − f_i‖²` over `idx` (`[B·N·k]` global rows): PointPWC's smoothness.

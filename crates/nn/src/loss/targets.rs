@@ -140,18 +140,27 @@ pub struct LossTargets {
 }
 
 /// Soft-Chamfer density inliers of SPEC §3.1 on the unwarped clouds: `[N]` and `[M]`.
+///
+/// The density is a mean of `exp(−d²/2)` over the other cloud; terms from points farther than
+/// [`DENSITY_CUTOFF_M`] (each below `e^−32 ≈ 1.3e-14`) are left out, so the cost grows with the
+/// points near each point rather than with N · M. The kept terms are summed in index order as in
+/// the full sum; an inlier decision can change only for a density within about 1e-12 of the
+/// threshold (tested against the full sum).
 pub fn density_masks(p1: &[[f32; 3]], p2: &[[f32; 3]]) -> (Vec<f32>, Vec<f32>) {
-    let d2 = |a: &[f32; 3], b: &[f32; 3]| {
-        let v = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-        (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) as f64
+    let masks = |queries: &[[f32; 3]], set: &[[f32; 3]]| -> Vec<f32> {
+        crate::neighbors::within_radius(queries, set, DENSITY_CUTOFF_M)
+            .iter()
+            .map(|near| {
+                let sum: f64 = near.iter().map(|&(_, d2)| (-(d2 as f64) / 2.0).exp()).sum();
+                f32::from(sum / set.len().max(1) as f64 / 2.5 > 0.005)
+            })
+            .collect()
     };
-    let dens = |q: &[f32; 3], set: &[[f32; 3]]| {
-        set.iter().map(|p| (-d2(q, p) / 2.0).exp()).sum::<f64>() / set.len().max(1) as f64 / 2.5
-    };
-    let m1 = p1.iter().map(|q| f32::from(dens(q, p2) > 0.005)).collect();
-    let m2 = p2.iter().map(|q| f32::from(dens(q, p1) > 0.005)).collect();
-    (m1, m2)
+    (masks(p1, p2), masks(p2, p1))
 }
+
+/// Beyond this distance a point adds nothing measurable to the Soft-Chamfer density.
+pub const DENSITY_CUTOFF_M: f32 = 8.0;
 
 /// Smoothness neighbours and weights of one cloud (SPEC §3.1): the 9 nearest points sorted by
 /// distance with the point itself dropped (the last one when it is not among them), weights

@@ -222,3 +222,90 @@ fn official_optical_flow_end_pixel_is_u_plus_dv() {
     let (px, official) = end(Compat::Official);
     assert_eq!(official, [(px[0] + dv) as f64, (px[1] + du) as f64]);
 }
+
+#[test]
+fn sparse_nearest_distances_equal_the_dense_minimum() {
+    // Value and gradient (for both clouds) of the host-argmin formulation against the dense
+    // [B, N, M] minimum, on clouds large enough for the grid search.
+    use rand::{Rng, SeedableRng};
+    let ad = Device::flex().autodiff();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    let mut cloud = |n: usize| -> Vec<[f32; 3]> {
+        (0..n)
+            .map(|_| {
+                [
+                    40.0 * rng.random::<f32>(),
+                    30.0 * rng.random::<f32>() - 15.0,
+                    2.0 * rng.random::<f32>(),
+                ]
+            })
+            .collect()
+    };
+    let (a, b) = (vec![cloud(300), cloud(300)], vec![cloud(260), cloud(260)]);
+    let values = |t: Tensor<3>| t.into_data().try_to_vec::<f32>().unwrap();
+    for (reduce_over, sparse_pair) in [(2, false), (1, true)] {
+        let ta = tensor3(&a, &ad).require_grad();
+        let tb = tensor3(&b, &ad).require_grad();
+        let dense = squared_distances(ta.clone(), tb.clone()).min_dim(reduce_over).mean();
+        let sparse = if sparse_pair {
+            nearest_squared_distances(tb.clone(), ta.clone()).mean()
+        } else {
+            nearest_squared_distances(ta.clone(), tb.clone()).mean()
+        };
+        close(v(dense.clone()), v(sparse.clone()));
+        let (gd, gs) = (dense.backward(), sparse.backward());
+        for x in [&ta, &tb] {
+            let (d, s) = (values(x.grad(&gd).unwrap()), values(x.grad(&gs).unwrap()));
+            let worst = d.iter().zip(&s).map(|(p, q)| (p - q).abs()).fold(0.0f32, f32::max);
+            assert!(worst < 1e-6, "gradient differs by {worst}");
+        }
+    }
+}
+
+#[test]
+fn density_masks_equal_the_full_sum() {
+    // The cut-off density against the sum over every point (SPEC §3.1), on clouds whose
+    // densities straddle the threshold.
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(6);
+    let mut cloud = |n: usize, spread: f32| -> Vec<[f32; 3]> {
+        (0..n)
+            .map(|_| {
+                [
+                    spread * rng.random::<f32>(),
+                    spread * rng.random::<f32>(),
+                    rng.random::<f32>(),
+                ]
+            })
+            .collect()
+    };
+    let full = |queries: &[[f32; 3]], set: &[[f32; 3]]| -> Vec<f32> {
+        queries
+            .iter()
+            .map(|q| {
+                let sum: f64 = set
+                    .iter()
+                    .map(|p| {
+                        let v = [q[0] - p[0], q[1] - p[1], q[2] - p[2]];
+                        (-((v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) as f64) / 2.0).exp()
+                    })
+                    .sum();
+                f32::from(sum / set.len() as f64 / 2.5 > 0.005)
+            })
+            .collect()
+    };
+    let (mut inliers, mut outliers) = (0, 0);
+    for spread in [5.0, 20.0, 30.0, 120.0] {
+        let (p1, p2) = (cloud(700, spread), cloud(650, spread));
+        let (m1, m2) = targets::density_masks(&p1, &p2);
+        assert_eq!(m1, full(&p1, &p2), "spread {spread}");
+        assert_eq!(m2, full(&p2, &p1), "spread {spread}");
+        let kept = m1.iter().filter(|&&m| m > 0.0).count();
+        (inliers, outliers) = (inliers + kept, outliers + m1.len() - kept);
+    }
+    // Both decisions occur, so the comparison means something.
+    assert!(
+        inliers > 100 && outliers > 100,
+        "{inliers} inliers, {outliers} outliers"
+    );
+}

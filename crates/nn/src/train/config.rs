@@ -113,8 +113,6 @@ pub const MAX_POINTS: usize = 16_384;
 pub const MAX_CLIP_LEN: usize = 1000;
 /// Most epochs.
 pub const MAX_EPOCHS: usize = 100_000;
-/// Largest `batch × points²` (2^28 floats = 1 GiB per dense matrix; batch 16 × 4096 points).
-pub const MAX_DENSE_ELEMENTS: u128 = 1 << 28;
 
 impl TrainConfig {
     /// The supervision a model trains with unless told otherwise: CMFlow and CMFlow(T) all
@@ -164,9 +162,9 @@ impl TrainConfig {
         Ok(())
     }
 
-    /// Refuses sizes that cannot fit in memory before anything is allocated, naming the limit:
-    /// the losses and the cost volume hold dense `B × N × N` matrices (a float each, several
-    /// copies with autodiff), so `batch × points²` is what grows memory.
+    /// Refuses sizes that are surely typos before anything is allocated, naming the limit. Memory
+    /// grows linearly in `batch × points` (the losses and the cost volume are neighbour-sparse;
+    /// `cmflow bench` reports a training step's peak).
     fn check_sizes(&self) -> Result<(), NnError> {
         let too_big = |what: &str, value: u128, limit: u128, why: &str| {
             NnError::Config(format!("{what} = {value} exceeds the limit {limit} ({why})"))
@@ -186,15 +184,6 @@ impl TrainConfig {
                     "a typo is more likely than a need",
                 ));
             }
-        }
-        let dense = self.batch_size.max(self.val_batch_size) as u128 * (self.points as u128).pow(2);
-        if dense > MAX_DENSE_ELEMENTS {
-            return Err(too_big(
-                "batch_size × points²",
-                dense,
-                MAX_DENSE_ELEMENTS,
-                "the dense point-to-point matrices of one batch would need more than 1 GiB each",
-            ));
         }
         Ok(())
     }
@@ -266,19 +255,11 @@ mod tests {
         assert!(err.contains("batch_size") && err.contains("1024"), "{err}");
         let err = with(|c| c.epochs = usize::MAX);
         assert!(err.contains("epochs"), "{err}");
-        // Each within its own limit, together too large for memory.
-        let err = with(|c| {
-            c.points = 8192;
-            c.batch_size = 16;
-        });
-        assert!(
-            err.contains("batch_size × points²") && err.contains("268435456"),
-            "{err}"
-        );
-        // The paper's B = 16 at 4096 points is still accepted.
+        // No dense point-to-point matrix limits batch × points any more (losses and cost
+        // volume are neighbour-sparse): B = 16 at 8192 points is a valid config.
         assert_eq!(
             with(|c| {
-                c.points = 4096;
+                c.points = 8192;
                 c.batch_size = 16;
             }),
             ""
