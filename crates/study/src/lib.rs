@@ -1,8 +1,12 @@
 //! `cmflow study`: the paper's experiments rerun as a plan of configs × seeds on one sample
 //! store, resumable at any point, reported with 95 % confidence intervals over seeds and paired
-//! differences against a reference config (issue "study").
+//! differences against a reference config (issue "study"). Also the other multi-stage pipeline,
+//! the README's demo ([`demo`]), and the pictures both draw ([`pictures`], [`curves`]).
 
+pub mod curves;
+pub mod demo;
 pub mod findings;
+pub mod pictures;
 pub mod plan;
 pub mod report;
 pub mod runner;

@@ -1,6 +1,5 @@
 pub mod baseline;
 pub mod bench;
-pub mod curves;
 pub mod demo;
 pub mod eval;
 pub mod infer;

@@ -57,12 +57,6 @@ pub fn run_simulation(config: &SimConfig, out: &Path) -> anyhow::Result<SimSumma
     with_bar(config, out, |progress| simulate(config, out, progress))
 }
 
-/// [`cmflow_sim::simulate_once`] with a progress bar (`true` = the finished simulation in
-/// `out` was reused).
-pub fn simulate_once_with_bar(config: &SimConfig, out: &Path) -> anyhow::Result<(SimSummary, bool)> {
-    with_bar(config, out, |progress| cmflow_sim::simulate_once(config, out, progress))
-}
-
 /// `simulate` under a progress bar of the config's frames.
 fn with_bar<T>(
     config: &SimConfig,

@@ -162,7 +162,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     logging::clear_progress();
     let report = report.with_context(|| format!("train on {}", args.store.display()))?;
     let (loss_png, val_png) = (args.out.join("loss.png"), args.out.join("val_epe.png"));
-    super::curves::write_curves(&[(model_name(cfg.model), &report.epochs)], &loss_png, &val_png)?;
+    cmflow_study::curves::write_curves(&[(model_name(cfg.model), &report.epochs)], &loss_png, &val_png)?;
     println!("loss curves: {} and {}", loss_png.display(), val_png.display());
     match (report.best_epoch, report.best_val_rne) {
         (Some(epoch), Some(rne)) => println!(

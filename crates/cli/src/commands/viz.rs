@@ -5,11 +5,14 @@
 
 use std::path::{Path, PathBuf};
 
+#[cfg(feature = "rerun")]
 use cmflow_eval::Prediction;
-use cmflow_samples::cloud_xyz;
 use cmflow_samples::{Sample, SampleStore};
-use cmflow_viz::{CameraView, ImagePoint, LEGEND, PairScene, SceneLook, write_pair_picture};
-use cmflow_vod::{Split, VodLayout, read_calib};
+use cmflow_study::pictures::{SampleScene, camera_view};
+#[cfg(feature = "rerun")]
+use cmflow_viz::CameraView;
+use cmflow_viz::{LEGEND, SceneLook, write_pair_picture};
+use cmflow_vod::Split;
 
 use super::scoring::{self, Method};
 
@@ -36,83 +39,6 @@ pub struct Args {
     /// (`.rrd`, open with `rerun FILE.rrd`); needs a build with `--features rerun`.
     #[arg(long)]
     rerun: Option<PathBuf>,
-}
-
-/// Flow beyond the predicted ego motion (the objects' own motion), when the method predicts an
-/// ego transform; the whole flow otherwise.
-fn object_flow(sample: &Sample, prediction: &Prediction) -> Vec<[f32; 3]> {
-    let xyz = cmflow_eval::sample_points(sample);
-    let rigid = prediction
-        .transform
-        .map_or_else(|| vec![[0.0; 3]; xyz.len()], |t| cmflow_eval::rigid_flow_f32(&xyz, &t));
-    prediction
-        .flow
-        .iter()
-        .zip(&rigid)
-        .map(|(f, r)| [f[0] - r[0], f[1] - r[1], f[2] - r[2]])
-        .collect()
-}
-
-/// A sample and its prediction as plain slices for `cmflow_viz`.
-struct SceneParts {
-    pc1: Vec<[f32; 3]>,
-    pc2: Vec<[f32; 3]>,
-    object_motion: Vec<[f32; 3]>,
-}
-
-impl SceneParts {
-    fn new(sample: &Sample, prediction: &Prediction) -> Self {
-        Self {
-            pc1: cloud_xyz(&sample.pc1),
-            pc2: cloud_xyz(&sample.pc2),
-            object_motion: object_flow(sample, prediction),
-        }
-    }
-
-    fn scene<'a>(&'a self, sample: &'a Sample, prediction: &'a Prediction) -> PairScene<'a> {
-        PairScene {
-            pc1: &self.pc1,
-            pc2: &self.pc2,
-            object_motion: &self.object_motion,
-            pred_static: prediction.pred_static.as_deref(),
-            gt_static: sample.gt_static.as_deref(),
-        }
-    }
-}
-
-/// The frame-1 camera image of a sample and its radar points projected on it, coloured by
-/// motion; `None` when the log has no image.
-fn camera_view(source: &Path, sample: &Sample, colours: &[[u8; 3]]) -> anyhow::Result<Option<CameraView>> {
-    let layout = VodLayout::new(source);
-    let image_path = layout.image(sample.info.frame1);
-    if !image_path.is_file() {
-        return Ok(None);
-    }
-    let calib = read_calib(&layout.radar_calib(sample.info.frame1))?;
-    let points = sample
-        .pc1
-        .iter()
-        .zip(colours)
-        .filter_map(|(p, c)| {
-            let pos = cmflow_geometry::Vec3::new(p[0].into(), p[1].into(), p[2].into());
-            calib.project(&pos).map(|px| ImagePoint {
-                u: px.u,
-                v: px.v,
-                color: *c,
-            })
-        })
-        .collect();
-    Ok(Some(CameraView { image_path, points }))
-}
-
-/// Writes the picture of one sample.
-pub fn sample_picture(source: &Path, sample: &Sample, prediction: &Prediction, path: &Path) -> anyhow::Result<()> {
-    let parts = SceneParts::new(sample, prediction);
-    let scene = parts.scene(sample, prediction);
-    let look = SceneLook::of(&scene);
-    let camera = camera_view(source, sample, &look.motion_colours)?;
-    write_pair_picture(&scene, &look, camera.as_ref(), path)?;
-    Ok(())
 }
 
 /// Where the pictures of a run go.
@@ -167,7 +93,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(|path| cmflow_viz::Recording::create(path, "cmflow"))
         .transpose()?;
     for (s, p) in samples.iter().zip(&scored.predictions) {
-        let parts = SceneParts::new(s, p);
+        let parts = SampleScene::new(s, p);
         let scene = parts.scene(s, p);
         let look = SceneLook::of(&scene);
         let camera = camera_view(&source, s, &look.motion_colours)?;
@@ -220,7 +146,7 @@ fn positions(poses: &[[f64; 16]]) -> Vec<[f32; 3]> {
 #[cfg(feature = "rerun")]
 fn rerun_scene<'a>(
     sample: &'a Sample,
-    parts: &'a SceneParts,
+    parts: &'a SampleScene,
     flow_colours: &'a [[u8; 3]],
     prediction: &'a Prediction,
     look: &'a SceneLook,

@@ -1,9 +1,9 @@
-//! Loss curves of training runs, from each run's `metrics.jsonl`.
+//! Loss curves of training runs (`cmflow curves` and the demo report).
 
 use std::path::Path;
 
 use cmflow_nn::train::EpochLog;
-use cmflow_viz::{PlotSpec, Series, line_plot};
+use cmflow_viz::{PlotSpec, Series, VizError, line_plot};
 
 fn with_markers(mut s: Series) -> Series {
     s.markers = true;
@@ -11,7 +11,7 @@ fn with_markers(mut s: Series) -> Series {
 }
 
 /// Two pictures per set of runs: the training loss and the validation EPE per epoch.
-pub fn write_curves(runs: &[(&str, &[EpochLog])], loss_png: &Path, val_png: &Path) -> anyhow::Result<()> {
+pub fn write_curves(runs: &[(&str, &[EpochLog])], loss_png: &Path, val_png: &Path) -> Result<(), VizError> {
     let loss: Vec<Series> = runs
         .iter()
         .map(|(name, log)| {
