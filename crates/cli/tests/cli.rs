@@ -248,6 +248,12 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     );
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert!(summary["summary"]["epe"].as_f64().unwrap().is_finite());
+    // The store has each point's class, so eval adds the bucketed EPE (five classes; the
+    // simulated drive's background has static points at least).
+    let bucketed = &summary["summary"]["bucketed"];
+    assert_eq!(bucketed["classes"].as_array().map(Vec::len), Some(5), "{bucketed}");
+    assert!(bucketed["classes"][0]["static_epe"].as_f64().unwrap().is_finite());
+    assert!(String::from_utf8_lossy(&evaluated.stdout).contains("Bucketed EPE"));
     let frames = std::fs::read_to_string(dir.path().join("frames.csv")).unwrap();
     assert_eq!(
         frames.lines().count() as u64,

@@ -26,6 +26,8 @@ pub enum EvalError {
         index: usize,
         value: u8,
     },
+    #[error("frame {frame}: `gt_class` has value {value} at index {index}, which is no class (0–4)")]
+    NotAClass { frame: String, index: usize, value: u8 },
     #[error("frame {frame}: no points to evaluate")]
     Empty { frame: String },
     #[error("frame {frame}: frame interval dt = {dt} s, expected a finite positive number")]

@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 use cmflow_samples::Sample;
 
 use crate::EvalError;
+use crate::bucketed::BucketSums;
 use crate::ego::{ego_errors, transform_from_f32};
 use crate::flow::{PointErrors, flow_metrics, three_way_epe};
 pub use crate::prediction::{Prediction, sample_points};
@@ -24,6 +25,8 @@ pub struct FrameInput<'a> {
     pub gt_static: &'a [u8],
     /// 1 = inside an annotated box; `None` gives no three-way EPE.
     pub gt_fg: Option<&'a [u8]>,
+    /// Each point's [`crate::FlowClass`] value; `None` gives no bucketed EPE.
+    pub gt_class: Option<&'a [u8]>,
     /// Predicted frame-1 → frame-2 transform (row-major 4×4); `None` for a method without one.
     pub pred_transform: Option<[f32; 16]>,
     /// Recorded frame-1 → frame-2 transform (`radar2_from_radar1`).
@@ -56,6 +59,7 @@ impl<'a> FrameInput<'a> {
             pred_static: prediction.pred_static.as_deref(),
             gt_static: sample.gt_static.as_deref().ok_or_else(|| missing("gt_static"))?,
             gt_fg: sample.gt_fg.as_deref(),
+            gt_class: sample.gt_class.as_deref(),
             pred_transform: prediction.transform,
             gt_transform: sample.radar2_from_radar1,
             dt: sample.info.dt,
@@ -104,6 +108,10 @@ pub struct FrameMetrics {
     pub n_bs: Option<usize>,
     pub n_fs: Option<usize>,
     pub n_fd: Option<usize>,
+    /// The frame's sums for the bucketed EPE (with `gt_class`); summed over a split by
+    /// [`crate::Summary`], not written per frame.
+    #[serde(skip)]
+    pub buckets: Option<BucketSums>,
 }
 
 fn check_len(frame: &str, field: &'static str, got: usize, expected: usize) -> Result<(), EvalError> {
@@ -170,6 +178,16 @@ fn validate(id: &str, input: &FrameInput) -> Result<(), EvalError> {
         check_len(id, "gt_fg", fg.len(), n)?;
         check_binary(id, "gt_fg", fg)?;
     }
+    if let Some(classes) = input.gt_class {
+        check_len(id, "gt_class", classes.len(), n)?;
+        if let Some(index) = classes.iter().position(|c| crate::FlowClass::from_u8(*c).is_none()) {
+            return Err(EvalError::NotAClass {
+                frame: id.to_owned(),
+                index,
+                value: classes[index],
+            });
+        }
+    }
     check_binary(id, "gt_static", input.gt_static)?;
     check_finite(id, "points", input.points)?;
     check_finite(id, "pred_flow", input.pred_flow)?;
@@ -200,16 +218,23 @@ pub fn evaluate_frame(id: &str, input: &FrameInput) -> Result<FrameMetrics, Eval
     if pred_t.is_some() && !input.ego_trusted {
         tracing::debug!("frame {id}: pose was filled; ego motion excluded from RTE/RAE");
     }
-    let three = input.gt_fg.map(|fg| {
+    let object_flow = (input.gt_fg.is_some() || input.gt_class.is_some()).then(|| {
         let rigid = crate::prediction::rigid_flow_f32(input.points, &input.gt_transform);
-        let object_flow: Vec<[f32; 3]> = input
+        input
             .gt_flow
             .iter()
             .zip(&rigid)
             .map(|(g, r)| [g[0] - r[0], g[1] - r[1], g[2] - r[2]])
-            .collect();
-        three_way_epe(&errors.epe, &object_flow, fg, input.dt)
+            .collect::<Vec<[f32; 3]>>()
     });
+    let three = input
+        .gt_fg
+        .zip(object_flow.as_ref())
+        .map(|(fg, object_flow)| three_way_epe(&errors.epe, object_flow, fg, input.dt));
+    let buckets = input
+        .gt_class
+        .zip(object_flow.as_ref())
+        .map(|(classes, object_flow)| BucketSums::of_frame(&errors.epe, object_flow, classes, input.dt));
     Ok(FrameMetrics {
         id: id.to_owned(),
         n_points: errors.len(),
@@ -238,6 +263,7 @@ pub fn evaluate_frame(id: &str, input: &FrameInput) -> Result<FrameMetrics, Eval
         n_bs: three.map(|t| t.n_background_static),
         n_fs: three.map(|t| t.n_foreground_static),
         n_fd: three.map(|t| t.n_foreground_dynamic),
+        buckets,
     })
 }
 
@@ -264,6 +290,7 @@ mod tests {
             pred_static: None,
             gt_static,
             gt_fg: None,
+            gt_class: None,
             pred_transform: None,
             gt_transform: IDENTITY,
             dt: 0.1,

@@ -8,6 +8,7 @@
 //! code, so any method's output can be scored with it.
 
 pub mod baseline;
+pub mod bucketed;
 pub mod demo_report;
 pub mod doppler;
 pub mod doppler_agreement;
@@ -26,6 +27,7 @@ pub mod summary;
 pub mod trajectory;
 
 pub use baseline::{IcpConfig, IcpResult, ego_oracle, icp, icp_baseline};
+pub use bucketed::{BucketSums, BucketedEpe, ClassBucketedEpe, FlowClass, bucketed_table};
 pub use demo_report::{DemoReport, DemoResults, MethodResult, render_demo_report};
 pub use doppler::{
     DopplerEgoConfig, DopplerRotation, YawCalibration, calibrate_yaw_rate, calibrate_yaw_rate_on_store,

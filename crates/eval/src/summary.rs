@@ -69,6 +69,9 @@ pub struct Summary {
     pub epe_fd: Option<f64>,
     /// Argoverse 2's three-way EPE: the mean of the non-empty class means above.
     pub epe_3way: Option<f64>,
+    /// The bucketed, speed-normalised EPE over every point of the frames that have `gt_class`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bucketed: Option<crate::BucketedEpe>,
     pub counts: SummaryCounts,
 }
 
@@ -147,7 +150,19 @@ impl Summary {
             epe_fs,
             epe_fd,
             epe_3way,
+            bucketed: bucketed_over(frames),
             counts,
         })
     }
+}
+
+/// The bucketed EPE of the frames that carry bucket sums, `None` when none does.
+fn bucketed_over(frames: &[FrameMetrics]) -> Option<crate::BucketedEpe> {
+    let mut with = frames.iter().filter_map(|f| f.buckets.as_ref()).peekable();
+    with.peek()?;
+    let mut total = crate::BucketSums::default();
+    for sums in with {
+        total.add(sums);
+    }
+    Some(total.summary())
 }

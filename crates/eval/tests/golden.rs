@@ -45,6 +45,7 @@ fn summary(e: f32, pred_static: [bool; 3], tx: f32) -> Summary {
                 pred_static: Some(&pred_static),
                 gt_static: &gt_static,
                 gt_fg: Some(&gt_fg),
+                gt_class: None,
                 pred_transform: Some(translation(0.5 + tx)),
                 gt_transform: translation(0.5),
                 dt: 0.1,

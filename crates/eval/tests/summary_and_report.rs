@@ -23,6 +23,7 @@ fn frame(id: &str, e: &[f32], gt_static: &[u8]) -> FrameMetrics {
         pred_static: None,
         gt_static,
         gt_fg: None,
+        gt_class: None,
         pred_transform: None,
         gt_transform: IDENTITY,
         dt: 0.1,

@@ -2,7 +2,9 @@
 
 use cmflow_geometry::{Transform3, Vec3};
 use cmflow_supervision::camera::camera_cue;
-use cmflow_supervision::{BoxFlow, BoxFlowStats, Compat, GroundTruth, box_flow, doppler_check, ground_truth};
+use cmflow_supervision::{
+    BoxFlow, BoxFlowStats, Compat, FlowClass, GroundTruth, box_flow, doppler_check, ground_truth,
+};
 use cmflow_vod::FlowField;
 
 use crate::frame::{LabelledBoxes, RadarFrame};
@@ -47,6 +49,7 @@ pub fn build_sample(
         sample.gt_flow = Some(gt.flow.iter().map(to_f32).collect());
         sample.gt_static = Some(gt.is_static.iter().map(|s| u8::from(*s)).collect());
         sample.gt_fg = Some(boxes.foreground.iter().map(|f| u8::from(*f)).collect());
+        sample.gt_class = Some(point_classes(&boxes, a1));
         gt_stats = stats;
     }
     let mut track_stats = none;
@@ -67,6 +70,15 @@ pub fn build_sample(
         sample.opt_valid = Some(cue.valid.iter().map(|v| u8::from(*v)).collect());
     }
     (Some(sample), gt_stats, track_stats)
+}
+
+/// Each point's [`FlowClass`] from the frame-1 label of its box (background outside boxes).
+fn point_classes(boxes: &BoxFlow, labels: &LabelledBoxes) -> Vec<u8> {
+    boxes
+        .label
+        .iter()
+        .map(|l| l.map_or(FlowClass::Background, |i| FlowClass::of(&labels.labels[i].class)) as u8)
+        .collect()
 }
 
 fn store_tracks(sample: &mut Sample, boxes: &BoxFlow) {

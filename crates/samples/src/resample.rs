@@ -48,6 +48,7 @@ pub fn resample_sample(sample: &Sample, target: usize, rng: &mut impl Rng) -> Sa
         fg_flow: sample.fg_flow.as_ref().map(|v| pick(v, &i1)),
         fg_score: sample.fg_score.as_ref().map(|v| pick(v, &i1)),
         gt_fg: sample.gt_fg.as_ref().map(|v| pick(v, &i1)),
+        gt_class: sample.gt_class.as_ref().map(|v| pick(v, &i1)),
         radar_uv: sample.radar_uv.as_ref().map(|v| pick(v, &i1)),
         opt_flow: sample.opt_flow.as_ref().map(|v| pick(v, &i1)),
         opt_valid: sample.opt_valid.as_ref().map(|v| pick(v, &i1)),

@@ -119,6 +119,9 @@ pub struct Sample {
     pub fg_score: Option<Vec<f32>>,
     /// `[N]` 1 = inside an annotated box (val/test, and train when annotations exist).
     pub gt_fg: Option<Vec<u8>>,
+    /// `[N]` the class of the annotated box each point lies in, as
+    /// `cmflow_supervision::FlowClass` values (0 background), for the bucketed EPE; with `gt_fg`.
+    pub gt_class: Option<Vec<u8>>,
     /// `[N, 2]` pixel of each pc1 point in the frame-1 image (train, camera cue).
     pub radar_uv: Option<Vec<[f32; 2]>>,
     /// `[N, 2]` optical flow at that pixel, frame-1 image → frame-2 image (train, camera cue).
@@ -145,6 +148,7 @@ impl Sample {
             fg_flow: None,
             fg_score: None,
             gt_fg: None,
+            gt_class: None,
             radar_uv: None,
             opt_flow: None,
             opt_valid: None,
@@ -161,6 +165,7 @@ impl Sample {
             ("fg_flow", self.fg_flow.is_some()),
             ("fg_score", self.fg_score.is_some()),
             ("gt_fg", self.gt_fg.is_some()),
+            ("gt_class", self.gt_class.is_some()),
             ("radar_uv", self.radar_uv.is_some()),
             ("opt_flow", self.opt_flow.is_some()),
             ("opt_valid", self.opt_valid.is_some()),
@@ -224,6 +229,9 @@ impl Sample {
         }
         if let Some(m) = &self.gt_fg {
             tensors.push(("gt_fg", Dtype::U8, vec![m.len()], m.clone()));
+        }
+        if let Some(c) = &self.gt_class {
+            tensors.push(("gt_class", Dtype::U8, vec![c.len()], c.clone()));
         }
         for (name, pairs) in [("radar_uv", &self.radar_uv), ("opt_flow", &self.opt_flow)] {
             if let Some(p) = pairs {
@@ -307,6 +315,7 @@ impl Sample {
             fg_flow: rows::<3>(&st, "fg_flow")?,
             fg_score: rows::<1>(&st, "fg_score")?.map(|v| v.into_iter().map(|[x]| x).collect()),
             gt_fg: bytes_1d(&st, "gt_fg")?,
+            gt_class: bytes_1d(&st, "gt_class")?,
             radar_uv: rows::<2>(&st, "radar_uv")?,
             opt_flow: rows::<2>(&st, "opt_flow")?,
             opt_valid: bytes_1d(&st, "opt_valid")?,
@@ -318,6 +327,7 @@ impl Sample {
             ("fg_flow", sample.fg_flow.as_ref().map(Vec::len)),
             ("fg_score", sample.fg_score.as_ref().map(Vec::len)),
             ("gt_fg", sample.gt_fg.as_ref().map(Vec::len)),
+            ("gt_class", sample.gt_class.as_ref().map(Vec::len)),
             ("radar_uv", sample.radar_uv.as_ref().map(Vec::len)),
             ("opt_flow", sample.opt_flow.as_ref().map(Vec::len)),
             ("opt_valid", sample.opt_valid.as_ref().map(Vec::len)),
@@ -406,6 +416,7 @@ mod tests {
             fg_flow: None,
             fg_score: None,
             gt_fg: Some(vec![0; n]),
+            gt_class: None,
             radar_uv: Some(vec![[3.5, 4.0]; n]),
             opt_flow: Some(vec![[-1.0, 0.25]; n]),
             opt_valid: Some(vec![1; n]),

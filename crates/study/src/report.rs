@@ -32,15 +32,32 @@ fn clip_mean(row: &ResultRow, get: fn(&cmflow_eval::TrajectoryMetrics) -> Option
     (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
 }
 
-/// The metric called `name` (a column of the report).
+/// The metric called `name` (a column of the report's tables).
 pub(crate) fn metric(name: &str) -> Option<&'static Metric> {
-    METRICS.iter().find(|m| m.name == name)
+    METRICS.iter().chain(&BUCKETED_METRICS).find(|m| m.name == name)
 }
 
 /// The report's column names, for error messages.
 pub(crate) fn metric_names() -> Vec<&'static str> {
-    METRICS.iter().map(|m| m.name).collect()
+    METRICS.iter().chain(&BUCKETED_METRICS).map(|m| m.name).collect()
 }
+
+/// The bucketed EPE's overall figures (`cmflow_eval::bucketed`), a table of their own: only
+/// stores prepared with `gt_class` have them.
+pub(crate) const BUCKETED_METRICS: [Metric; 2] = [
+    Metric {
+        name: "bucketed static EPE [m]",
+        get: |r| r.summary.bucketed.as_ref().and_then(|b| b.mean_static_epe),
+        decimals: 4,
+        lower_is_better: true,
+    },
+    Metric {
+        name: "bucketed dynamic norm. EPE",
+        get: |r| r.summary.bucketed.as_ref().and_then(|b| b.mean_dynamic_normalised),
+        decimals: 3,
+        lower_is_better: true,
+    },
+];
 
 pub(crate) const METRICS: [Metric; 10] = [
     Metric {
@@ -162,23 +179,46 @@ fn write_report(md: &mut String, plan: &Plan, rows: &[ResultRow]) -> std::fmt::R
         let header: Vec<&str> = METRICS.iter().map(|m| m.name).collect();
         writeln!(md, "| config | seeds | {} |", header.join(" | "))?;
         writeln!(md, "| --- | ---: |{}", " ---: |".repeat(METRICS.len()))?;
-        for c in &plan.configs {
-            let rs = rows_of(rows, &c.name, split);
-            if rs.is_empty() {
-                continue;
-            }
-            let cells: Vec<String> = METRICS
-                .iter()
-                .map(|m| stats(&rs, m).map_or("–".into(), |s| s.display(m.decimals)))
-                .collect();
-            writeln!(md, "| {} | {} | {} |", c.name, rs.len(), cells.join(" | "))?;
-        }
+        write_config_rows(md, plan, rows, split, &METRICS)?;
         writeln!(md)?;
+        if rows.iter().any(|r| r.split == split && r.summary.bucketed.is_some()) {
+            writeln!(
+                md,
+                "Bucketed EPE (Argoverse 2, 2024; means over classes, `cmflow_eval::bucketed`):\n"
+            )?;
+            let header: Vec<&str> = BUCKETED_METRICS.iter().map(|m| m.name).collect();
+            writeln!(md, "| config | seeds | {} |", header.join(" | "))?;
+            writeln!(md, "| --- | ---: |{}", " ---: |".repeat(BUCKETED_METRICS.len()))?;
+            write_config_rows(md, plan, rows, split, &BUCKETED_METRICS)?;
+            writeln!(md)?;
+        }
         if let Some(reference) = &plan.reference {
             write_paired(md, plan, rows, split, reference)?;
         }
     }
     write_convergence(md, plan, rows)
+}
+
+/// One row per config with runs on `split`: each metric's mean ± sd [interval] over seeds.
+fn write_config_rows(
+    md: &mut String,
+    plan: &Plan,
+    rows: &[ResultRow],
+    split: Split,
+    metrics: &[Metric],
+) -> std::fmt::Result {
+    for c in &plan.configs {
+        let rs = rows_of(rows, &c.name, split);
+        if rs.is_empty() {
+            continue;
+        }
+        let cells: Vec<String> = metrics
+            .iter()
+            .map(|m| stats(&rs, m).map_or("–".into(), |s| s.display(m.decimals)))
+            .collect();
+        writeln!(md, "| {} | {} | {} |", c.name, rs.len(), cells.join(" | "))?;
+    }
+    Ok(())
 }
 
 fn write_paired(md: &mut String, plan: &Plan, rows: &[ResultRow], split: Split, reference: &str) -> std::fmt::Result {

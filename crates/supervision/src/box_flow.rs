@@ -41,6 +41,9 @@ pub struct BoxFlow {
     pub score: Vec<f64>,
     /// The box's track id, −1 for background.
     pub track_id: Vec<i64>,
+    /// The index of the point's box among frame 1's labels (`None` for background): which
+    /// label it was, even where track ids repeat.
+    pub label: Vec<Option<usize>>,
 }
 
 /// What happened to the boxes of frame 1.
@@ -91,6 +94,7 @@ pub fn box_flow(
         foreground: vec![false; n],
         score: vec![0.0; n],
         track_id: vec![-1; n],
+        label: vec![None; n],
     };
     let mut stats = BoxFlowStats {
         boxes: frame1.labels.len(),
@@ -101,7 +105,7 @@ pub fn box_flow(
             .count(),
         ..Default::default()
     };
-    for label in frame1.labels {
+    for (label_index, label) in frame1.labels.iter().enumerate() {
         let Some(next) = frame2.labels.iter().find(|l| l.track_id == label.track_id) else {
             stats.unmatched += 1;
             continue;
@@ -129,6 +133,7 @@ pub fn box_flow(
             out.foreground[i] = true;
             out.score[i] = label.score;
             out.track_id[i] = label.track_id;
+            out.label[i] = Some(label_index);
         }
     }
     (out, stats)

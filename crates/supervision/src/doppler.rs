@@ -121,6 +121,7 @@ mod tests {
             foreground: vec![true; 6],
             score: vec![0.9; 6],
             track_id: vec![1, 1, 2, 2, 3, 3],
+            label: vec![Some(0), Some(0), Some(1), Some(1), Some(2), Some(2)],
         };
         (points, v_r, boxes)
     }

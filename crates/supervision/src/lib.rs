@@ -16,6 +16,7 @@ mod box_flow;
 pub mod camera;
 mod compat;
 mod doppler;
+mod flow_class;
 mod ground_truth;
 pub mod lidar;
 mod motion_labels;
@@ -27,6 +28,7 @@ pub use box_flow::{BoxFlow, BoxFlowStats, FrameBoxes, MAX_BOX_FLOW_M, box_flow};
 pub use cmflow_geometry::rigid_flow;
 pub use compat::Compat;
 pub use doppler::{DopplerCheckParams, doppler_check};
+pub use flow_class::FlowClass;
 pub use ground_truth::{GroundTruth, ground_truth};
 pub use motion_labels::{
     MotionLabelParams, MotionLabels, doppler_velocity_static, ego_radial_velocity, fuse_with_lidar, lidar_moving,

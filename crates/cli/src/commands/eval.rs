@@ -100,6 +100,10 @@ pub fn report(
         1e3 * scored.seconds_per_frame,
         1.0 / scored.seconds_per_frame.max(1e-12)
     );
+    if let Some(bucketed) = &scored.summary.bucketed {
+        println!("\nBucketed EPE (Argoverse 2, 2024): per class, static EPE [m] / dynamic EPE normalised by speed:\n");
+        println!("{}", cmflow_eval::bucketed_table(&[(name, bucketed)]));
+    }
     let trajectories = cmflow_eval::clip_trajectories(samples, &scored.predictions)?;
     if !trajectories.is_empty() {
         println!("\nLong-term odometry (chained ego motion, no loop closure):\n");
