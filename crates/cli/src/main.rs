@@ -30,6 +30,8 @@ enum Command {
     Prepare(commands::prepare::Args),
     /// Print the statistics of a sample store.
     Inspect(commands::inspect::Args),
+    /// Write a sample store in another toolkit's layout (OpenSceneFlow's HDF5).
+    Export(commands::export::Args),
     /// Statistics of a radar log (Doppler spread, off-box movers, points per frame), real or simulated.
     RadarStats(commands::radar_stats::Args),
     /// Train CMFlow, CMFlow(T) or RaFlow on a sample store (best-on-val checkpoint).
@@ -65,6 +67,7 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(args) => commands::simulate::run(args),
         Command::Prepare(args) => commands::prepare::run(args),
         Command::Inspect(args) => commands::inspect::run(args),
+        Command::Export(args) => commands::export::run(args),
         Command::RadarStats(args) => commands::radar_stats::run(args),
         Command::Train(args) => commands::train::run(args),
         Command::Eval(args) => commands::eval::run(args),

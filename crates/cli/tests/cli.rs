@@ -254,6 +254,24 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     assert_eq!(bucketed["classes"].as_array().map(Vec::len), Some(5), "{bucketed}");
     assert!(bucketed["classes"][0]["static_epe"].as_f64().unwrap().is_finite());
     assert!(String::from_utf8_lossy(&evaluated.stdout).contains("Bucketed EPE"));
+    // The same store for OpenSceneFlow (read back array by array in crates/export's tests).
+    let osf = dir.path().join("osf");
+    let exported = cmflow(&[
+        "export",
+        "--store",
+        store.to_str().unwrap(),
+        "--out",
+        osf.to_str().unwrap(),
+        "--split",
+        "test",
+    ]);
+    assert!(
+        exported.status.success(),
+        "{}",
+        String::from_utf8_lossy(&exported.stderr)
+    );
+    let scenes = std::fs::read_dir(osf.join("test")).unwrap().count();
+    assert!(scenes >= 1 && String::from_utf8_lossy(&exported.stdout).contains("scene file(s)"));
     let frames = std::fs::read_to_string(dir.path().join("frames.csv")).unwrap();
     assert_eq!(
         frames.lines().count() as u64,

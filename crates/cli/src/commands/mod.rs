@@ -2,6 +2,7 @@ pub mod baseline;
 pub mod bench;
 pub mod demo;
 pub mod eval;
+pub mod export;
 pub mod infer;
 pub mod inspect;
 pub mod optflow;
