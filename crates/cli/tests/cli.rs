@@ -549,6 +549,12 @@ fn demo_on_the_tiny_preset_writes_a_report_and_reuses_its_work() {
     let tj4d_clip = format!("tj4d_{:06}", range.first);
     let tj4d_lines = infer_tj4d(&tj4d, &tj4d_clip, &dir.path().join("infer-tj4d"));
     assert_eq!(transforms(&tj4d_lines), transforms(&lines));
+    // Pair files are named as the layout names its scans (six digits in TJ4DRadSet).
+    let first_pair = format!("{:06}_{:06}.safetensors", range.first, range.first + 1);
+    assert!(
+        dir.path().join("infer-tj4d/pairs").join(&first_pair).is_file(),
+        "{first_pair}"
+    );
 
     // A simulated TJ4DRadSet log (`simulate --layout tj4d`): its reader finds the clips and
     // the split, its labels read, and `infer --layout tj4d` runs every pair with the Doppler

@@ -30,6 +30,11 @@ use crate::{ClipRange, ClipSet, FrameId, RadarPoint, Result, ScanRead, Split, Vo
 /// The largest frame id of the layout (six digits).
 pub const TJ4D_MAX_FRAME_ID: FrameId = 999_999;
 
+/// A frame's file stem in TJ4DRadSet (six digits: `000123`).
+pub fn frame_name(frame: FrameId) -> String {
+    format!("{frame:06}")
+}
+
 /// Paths of a TJ4DRadSet root.
 #[derive(Clone, Debug)]
 pub struct Tj4dLayout {
@@ -49,7 +54,7 @@ impl Tj4dLayout {
         self.root
             .join("training")
             .join(folder)
-            .join(format!("{frame:06}.{ext}"))
+            .join(format!("{}.{ext}", frame_name(frame)))
     }
 
     pub fn radar_scan(&self, frame: FrameId) -> PathBuf {

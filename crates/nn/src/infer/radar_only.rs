@@ -178,6 +178,17 @@ pub enum LogLayout {
     Tj4d,
 }
 
+impl LogLayout {
+    /// A frame's file stem in this layout (VoD `01803`, TJ4DRadSet `001803`): the names of
+    /// `infer`'s pair files.
+    pub fn frame_name(self, frame: FrameId) -> String {
+        match self {
+            Self::Vod => frame_name(frame),
+            Self::Tj4d => cmflow_vod::tj4d::frame_name(frame),
+        }
+    }
+}
+
 /// The frames of `clip` in the log at `root`.
 pub fn clip_frames(root: &Path, layout: LogLayout, clip: &str) -> Result<Vec<FrameId>, NnError> {
     let (clips, list) = match layout {
@@ -261,12 +272,12 @@ pub fn infer_clip(
         LogLayout::Vod => {
             let log = VodLayout::new(root);
             let read = |frame| radar_frame(&log, frame, options);
-            infer_frames(runtime, (clip, &frames), read, (out, options.dt), progress)
+            infer_frames(runtime, (clip, &frames, layout), read, (out, options.dt), progress)
         }
         LogLayout::Tj4d => {
             let log = Tj4dLayout::new(root);
             let read = |frame| tj4d_radar_frame(&log, frame, options);
-            infer_frames(runtime, (clip, &frames), read, (out, options.dt), progress)
+            infer_frames(runtime, (clip, &frames, layout), read, (out, options.dt), progress)
         }
     }
 }
@@ -285,16 +296,17 @@ pub fn infer_two_clouds(
             .take()
             .ok_or_else(|| NnError::Config(format!("frame {frame} read twice")))
     };
-    infer_frames(runtime, ("pair", &[0, 1]), read, (out, dt), &|_| {})
+    infer_frames(runtime, ("pair", &[0, 1], LogLayout::Vod), read, (out, dt), &|_| {})
 }
 
 /// Runs `runtime` over consecutive `frames` of `clip` (each cloud from `read`, `dt` seconds
-/// apart) and writes into `out`: `pairs/<f1>_<f2>.safetensors` (see [`write_prediction`]),
+/// apart) and writes into `out`: `pairs/<f1>_<f2>.safetensors` (see [`write_prediction`]; frame
+/// names as `layout` spells them),
 /// `predictions.jsonl` (a line per pair, with its [`DopplerAgreement`]) and `trajectory.csv`
 /// (the chained poses in the first radar frame). Every file is written atomically.
 pub fn infer_frames(
     runtime: &mut RadarRuntime,
-    (clip, frames): (&str, &[FrameId]),
+    (clip, frames, layout): (&str, &[FrameId], LogLayout),
     mut read: impl FnMut(FrameId) -> Result<Vec<[f32; 5]>, NnError>,
     (out, dt): (&Path, f64),
     progress: &dyn Fn(InferProgress),
@@ -323,7 +335,7 @@ pub fn infer_frames(
     for w in frames.windows(2) {
         let current = read(w[1])?;
         let start = Instant::now();
-        let name = format!("{}_{}", frame_name(w[0]), frame_name(w[1]));
+        let name = format!("{}_{}", layout.frame_name(w[0]), layout.frame_name(w[1]));
         let p = runtime
             .next_pair(&PairPlace::new(clip, w[0], w[1]), &previous, &current, dt)
             .map_err(|e| NnError::Pair {
