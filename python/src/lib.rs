@@ -50,11 +50,18 @@ fn flat<const W: usize>(rows: &[[f32; W]]) -> Vec<f32> {
 }
 
 /// A trained cmflow run (`cmflow train`'s output folder), on the CPU.
+///
+/// Both fields are boxed: burn's tensors and devices are 64-byte aligned, more than Python's
+/// object allocator guarantees (16 bytes), so held inline the object would be misaligned
+/// (undefined behaviour, which debug builds catch as an abort).
 #[pyclass(unsendable, module = "cmflow._native")]
 struct Model {
-    run: TrainedRun,
-    device: cmflow_nn::Device,
+    run: Box<TrainedRun>,
+    device: Box<cmflow_nn::Device>,
 }
+
+// Python allocates the object; it guarantees 16-byte alignment and no more.
+const _: () = assert!(std::mem::align_of::<Model>() <= 16);
 
 #[pymethods]
 impl Model {
@@ -64,7 +71,10 @@ impl Model {
         let device = cmflow_nn::cpu_device();
         let run = cmflow_nn::infer::load_trained(&run_dir, checkpoint.as_deref(), &device)
             .map_err(|e| PyOSError::new_err(format!("{}: {e}", run_dir.display())))?;
-        Ok(Self { run, device })
+        Ok(Self {
+            run: Box::new(run),
+            device: Box::new(device),
+        })
     }
 
     /// `cmflow`, `cmflow-t` or `raflow`.

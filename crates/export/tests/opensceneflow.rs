@@ -87,13 +87,19 @@ fn an_empty_or_missing_store_is_an_error_naming_it() {
 }
 
 /// The Python that has h5py: `CMFLOW_PYTHON`, else `python3`; `None` (the test says it skipped)
-/// where neither imports h5py.
+/// where `python3` does not import h5py. A `CMFLOW_PYTHON` without h5py is a failure: whoever
+/// set it (`.ci/run` does) asked for this check.
 fn python_with_h5py() -> Option<String> {
-    let python = std::env::var("CMFLOW_PYTHON").unwrap_or_else(|_| "python3".into());
+    let named = std::env::var("CMFLOW_PYTHON").ok().filter(|p| !p.is_empty());
+    let python = named.clone().unwrap_or_else(|| "python3".into());
     let ok = std::process::Command::new(&python)
         .args(["-c", "import h5py, numpy"])
         .output()
         .is_ok_and(|o| o.status.success());
+    assert!(
+        ok || named.is_none(),
+        "CMFLOW_PYTHON={python} cannot import h5py and numpy"
+    );
     ok.then_some(python)
 }
 
