@@ -8,6 +8,9 @@
 //! `python3` lacks them, or the binary was not built (`cargo test -p cmflow-python` alone), the
 //! test says in one line that it skipped. With `CMFLOW_PYTHON` set (as `.ci/run` does) every
 //! missing piece is a failure instead.
+//!
+//! The binary is `target/<profile>/cmflow`: current under `cargo test --workspace` (cargo builds
+//! every target before it runs a test), possibly stale under `cargo test -p cmflow-python`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
