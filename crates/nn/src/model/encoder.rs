@@ -27,6 +27,8 @@ use super::fused_train::{gather_max_train_flex, gather_sub_train_flex};
 use super::grouping::{Grouping, max_slots};
 use super::init::Init;
 use super::layers::{ConvBnRelu, PointInput, Rows, activate, bn_affine, bn_is_training, bn_train_rows};
+pub use super::recompute::Recompute;
+use super::recompute::grouped_chain_recomputed;
 use crate::kernels::Act;
 
 /// The max over each row's `k` slots of the distinct-pair rows `h` (`[U, C]` → `[R, C]`), then
@@ -86,6 +88,17 @@ impl SetConvScale {
     /// pads short lists with repeats, whose rows are identical and change neither the max nor
     /// (counted with their multiplicity) the batch statistics.
     pub fn forward(&self, xyz: Tensor<2>, xyz_feat: impl Into<PointInput>, g: &Grouping) -> Tensor<2> {
+        self.forward_with(xyz, xyz_feat, g, Recompute::Auto)
+    }
+
+    /// [`Self::forward`], choosing whether training recomputes the grouped chain.
+    pub fn forward_with(
+        &self,
+        xyz: Tensor<2>,
+        xyz_feat: impl Into<PointInput>,
+        g: &Grouping,
+        recompute: Recompute,
+    ) -> Tensor<2> {
         let xyz_feat: PointInput = xyz_feat.into();
         let [r, _] = xyz.dims();
         let w = self.first.linear.weight.val(); // [3 + C, c0]
@@ -99,6 +112,11 @@ impl SetConvScale {
         let h = if training {
             let per_point = xyz_feat.matmul(w.clone()); // [R, c0]
             let centre = xyz.matmul(w.slice([0..3, 0..c0])); // [R, c0]
+            if self.recomputes(recompute, g.pairs())
+                && let Some(y) = grouped_chain_recomputed(&self.first.bn, &self.mlp, &per_point, &centre, g, r)
+            {
+                return self.post(y);
+            }
             let grouped = gather_sub_train_flex(&per_point, &centre, g)
                 .unwrap_or_else(|| per_point.select(0, g.rows_j.clone()) - centre.select(0, g.rows_i.clone())); // [U, c0]
             bn_train_rows(&self.first.bn, grouped, rows, true) // [U, c0]
@@ -139,6 +157,15 @@ impl SetConvScale {
             h = layer.forward(h);
         }
         self.post(max_slots(h, k, r))
+    }
+
+    /// Whether the grouped chain of `pairs` distinct pairs is recomputed in the backward pass.
+    fn recomputes(&self, mode: Recompute, pairs: usize) -> bool {
+        let widths: Vec<usize> = std::iter::once(&self.first)
+            .chain(&self.mlp)
+            .map(|l| l.linear.weight.shape().dims::<2>()[1])
+            .collect();
+        mode.decide(pairs, &widths)
     }
 
     fn post(&self, mut y: Tensor<2>) -> Tensor<2> {

@@ -22,7 +22,6 @@ use burn::backend::autodiff::ops::{Backward, NodeGuard, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
 use burn::backend::{Autodiff, Flex};
 use burn::prelude::*;
-use burn::tensor::DType;
 
 use super::fused::{contiguous_f32, flex};
 use super::grouping::Grouping;
@@ -31,7 +30,7 @@ use crate::kernels::{self, Act, training};
 
 type Ad = Autodiff<Flex>;
 
-fn slice(t: &FlexTensor) -> &[f32] {
+pub(super) fn slice(t: &FlexTensor) -> &[f32] {
     t.as_slice::<f32>().unwrap_or_default()
 }
 
@@ -39,16 +38,19 @@ fn slice(t: &FlexTensor) -> &[f32] {
 /// autodiff). A macro: burn does not name the primitive's type (`AutodiffTensor<Flex>`).
 macro_rules! autodiff_parts {
     ($t:expr) => {{
-        if $t.dtype() != DType::F32 {
+        if $t.dtype() != burn::tensor::DType::F32 {
             return None;
         }
-        $t.clone().try_into_primitive::<Ad>().ok()?
+        $t.clone()
+            .try_into_primitive::<burn::backend::Autodiff<burn::backend::Flex>>()
+            .ok()?
     }};
 }
+pub(super) use autodiff_parts;
 
 /// Records `y` as the output of the autodiff operation `op` on `parents`, with the backward's
 /// state built only when some parent is tracked; the output as a tensor.
-fn record<const N: usize, const D: usize, B: Backward<Flex, N>>(
+pub(super) fn record<const N: usize, const D: usize, B: Backward<Flex, N>>(
     op: B,
     parents: [NodeGuard; N],
     y: FlexTensor,

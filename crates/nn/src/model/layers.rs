@@ -58,7 +58,7 @@ pub fn bn_train_rows(bn: &BatchNorm, x: Tensor<2>, rows: Option<Rows>, then_relu
 }
 
 /// burn's running-statistics update (momentum, detached) from a batch's `[1, C]` statistics.
-fn update_running_statistics(bn: &BatchNorm, mean: Tensor<2>, var: Tensor<2>) {
+pub(super) fn update_running_statistics(bn: &BatchNorm, mean: Tensor<2>, var: Tensor<2>) {
     let [_, c] = mean.dims();
     let m = bn.momentum;
     let rm = bn.running_mean.value_sync();

@@ -10,6 +10,7 @@ mod hidden;
 pub mod init;
 pub mod kabsch;
 pub mod layers;
+pub mod recompute;
 
 pub use cmflow_samples::PairPlace;
 pub use hidden::{HiddenCarry, HiddenSchedule};

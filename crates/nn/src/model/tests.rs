@@ -671,3 +671,66 @@ fn fused_training_ops_equal_composed_burn_ops() {
     assert!(fused_train::linear_train_flex(&plain, &w.clone().inner(), None, Act::None).is_none());
     assert!(fused_train::gather_sub_train_flex(&plain, &plain, &g).is_none());
 }
+
+#[test]
+fn recomputed_grouped_chain_is_bit_identical() {
+    // The set conv's grouped chain recomputed in the backward pass against the composed
+    // operations that save their activations: output, every gradient and the running
+    // statistics, bit for bit, with one, two and three layers before the max.
+    use encoder::Recompute;
+    let dev = Device::flex().autodiff();
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let (n, k, c_in) = (90, 8, 4);
+    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n)
+        .iter()
+        .map(cmflow_samples::point_xyz)
+        .collect();
+    let g = grouping::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, &dev);
+    assert!(g.pairs() < n * k, "the ball query should pad some lists");
+    let xyz = crate::batch::tensor3(&[pts], &dev).reshape([n, 3]);
+    for mlp in [vec![16], vec![16, 8], vec![12, 16, 8]] {
+        let run = |mode: Recompute| {
+            let scale = encoder::SetConvScale::new(&mut init::Init::new(40, &dev), c_in, &mlp, &[6]);
+            let f = normal::<2>(41, [n, c_in], &dev).require_grad();
+            let xf = Tensor::cat(vec![xyz.clone(), f.clone()], 1);
+            let y = scale.forward_with(xyz.clone(), xf, &g, mode);
+            let grads = (y.clone() * normal::<2>(42, [n, 6], &dev)).sum().backward();
+            let mut all = vec![values(y), values(f.grad(&grads).unwrap())];
+            let layers = std::iter::once(&scale.first).chain(&scale.mlp);
+            for l in layers {
+                all.push(values(l.linear.weight.grad(&grads).unwrap()));
+                all.push(values(l.bn.gamma.grad(&grads).unwrap()));
+                all.push(values(l.bn.beta.grad(&grads).unwrap()));
+                all.push(values(l.bn.running_mean.value_sync()));
+                all.push(values(l.bn.running_var.value_sync()));
+            }
+            all
+        };
+        let (recomputed, composed) = (run(Recompute::Always), run(Recompute::Never));
+        assert_eq!(recomputed.len(), composed.len());
+        for (i, (a, b)) in recomputed.iter().zip(&composed).enumerate() {
+            assert!(
+                a.iter().all(|v| v.is_finite()) && a.iter().any(|v| *v != 0.0),
+                "mlp {mlp:?}, tensor {i}: {a:?} vs {b:?}"
+            );
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(a), bits(b), "mlp {mlp:?}, tensor {i} differs");
+        }
+    }
+}
+
+#[test]
+fn recomputation_turns_on_only_for_large_chains() {
+    // The study's largest chain (batch 16 × 256 points, k = 32, the small network's second
+    // encoder) saves its activations; B = 16, N = 4096 recomputes.
+    let widths = [64, 32, 32];
+    assert!(!recompute::recompute_pays(32 * 16 * 256, &widths));
+    assert!(recompute::recompute_pays(32 * 16 * 4096, &widths));
+    assert!(!recompute::recompute_pays(0, &widths));
+    use recompute::Recompute;
+    assert_eq!(Recompute::parse("Always"), Some(Recompute::Always));
+    assert_eq!(Recompute::parse("never"), Some(Recompute::Never));
+    assert_eq!(Recompute::parse(" auto"), Some(Recompute::Auto));
+    assert_eq!(Recompute::parse("sometimes"), None);
+    assert!(Recompute::Always.decide(0, &widths) && !Recompute::Never.decide(1 << 30, &widths));
+}
