@@ -28,6 +28,15 @@ pub(crate) fn random_input(seed: u64, b: usize, n: usize, m: usize, cfg: &ModelC
     pair_input(&r1, &r2, &vec![0.1; b], &cfg.neighbor_spec(), device).unwrap()
 }
 
+/// `n` seeded points and their ball-query grouping (radius 4, `k` slots), checked to pad some
+/// lists, so that the tests exercise the repeated slots.
+fn padded_grouping(rng: &mut ChaCha8Rng, n: usize, k: usize, dev: &Device) -> (Vec<[f32; 3]>, grouping::Grouping) {
+    let pts: Vec<[f32; 3]> = random_cloud(rng, n).iter().map(cmflow_samples::point_xyz).collect();
+    let g = grouping::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, dev);
+    assert!(g.pairs() < n * k, "the ball query should pad some lists");
+    (pts, g)
+}
+
 /// A tensor of standard-normal draws from a seeded stream (Box–Muller), so that every test
 /// input is the same on every run and machine; burn's `Tensor::random` draws from an unseeded
 /// global generator.
@@ -394,13 +403,8 @@ fn deduplicated_training_gradients_equal_direct() {
     let scale = encoder::SetConvScale::new(&mut init, 4, &[16, 8], &[8]);
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let (n, k) = (50, 8);
-    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n)
-        .iter()
-        .map(cmflow_samples::point_xyz)
-        .collect();
+    let (pts, g) = padded_grouping(&mut rng, n, k, &dev);
     let feat: Vec<f32> = (0..n * 4).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let g = grouping::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, &dev);
-    assert!(g.pairs() < n * k);
     let xyz = crate::batch::tensor3(&[pts], &dev).reshape([n, 3]);
     let f = Tensor::<2>::from_data(TensorData::new(feat, [n, 4]), &dev).require_grad();
     let r = normal::<2>(103, [n, 8], &dev);
@@ -533,12 +537,7 @@ fn fused_inference_kernels_equal_burn_ops() {
     let dev = Device::flex();
     let mut rng = ChaCha8Rng::seed_from_u64(8);
     let (n, k, c) = (120, 8, 33);
-    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n)
-        .iter()
-        .map(cmflow_samples::point_xyz)
-        .collect();
-    let g = grouping::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, &dev);
-    assert!(g.pairs() < n * k, "the ball query should pad some lists");
+    let (_, g) = padded_grouping(&mut rng, n, k, &dev);
     let p = normal::<2>(110, [n, c], &dev);
     let q = normal::<2>(111, [n, c], &dev);
     let b = normal::<1>(112, [c], &dev);
@@ -578,12 +577,7 @@ fn fused_training_ops_equal_composed_burn_ops() {
     let ad = Device::flex().autodiff();
     let mut rng = ChaCha8Rng::seed_from_u64(21);
     let (n, k, c) = (120, 8, 19);
-    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n)
-        .iter()
-        .map(cmflow_samples::point_xyz)
-        .collect();
-    let g = grouping::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, &ad);
-    assert!(g.pairs() < n * k, "the ball query should pad some lists");
+    let (_, g) = padded_grouping(&mut rng, n, k, &ad);
     let check = |name: &str, fused: Tensor<2>, composed: Tensor<2>, inputs: &[&Tensor<2>], seed: u64| {
         let r = normal::<2>(seed, fused.dims(), &ad);
         assert!(
@@ -681,12 +675,7 @@ fn recomputed_grouped_chain_is_bit_identical() {
     let dev = Device::flex().autodiff();
     let mut rng = ChaCha8Rng::seed_from_u64(31);
     let (n, k, c_in) = (90, 8, 4);
-    let pts: Vec<[f32; 3]> = random_cloud(&mut rng, n)
-        .iter()
-        .map(cmflow_samples::point_xyz)
-        .collect();
-    let g = grouping::Grouping::new(&crate::neighbors::ball_query(&pts, 4.0, k), k, &dev);
-    assert!(g.pairs() < n * k, "the ball query should pad some lists");
+    let (pts, g) = padded_grouping(&mut rng, n, k, &dev);
     let xyz = crate::batch::tensor3(&[pts], &dev).reshape([n, 3]);
     for mlp in [vec![16], vec![16, 8], vec![12, 16, 8]] {
         let run = |mode: Recompute| {
