@@ -79,6 +79,7 @@ macro_rules! with_relu {
 }
 
 pub mod training;
+pub mod windowed;
 
 /// Rows per parallel block. Fixed, so the order of the reductions is too.
 const BLOCK_ROWS: usize = 512;
@@ -105,20 +106,27 @@ pub struct RowWeights<'a> {
     pub total: usize,
 }
 
-/// Sums `f(block_index, block_rows) -> [2·C]` over blocks of rows, in block order.
-fn block_sums(x: &[f32], c: usize, f: impl Fn(usize, &[f32]) -> Vec<f64> + Sync) -> Vec<f64> {
+/// Adds `f(block_index, block_rows)` of each block of rows to `total`, in block order. Adding
+/// the blocks of consecutive windows of rows (each a whole number of blocks long) one window
+/// after another gives the bits of one call over all the rows.
+pub(crate) fn add_block_sums(total: &mut [f64], x: &[f32], c: usize, f: impl Fn(usize, &[f32]) -> Vec<f64> + Sync) {
     let parts: Vec<Vec<f64>> = x
-        .par_chunks(BLOCK_ROWS * c)
+        .par_chunks(BLOCK_ROWS * c.max(1))
         .enumerate()
         .map(|(b, rows)| f(b * BLOCK_ROWS, rows))
         .collect();
-    let mut total = vec![0.0f64; 2 * c];
     for p in parts {
         for (t, v) in total.iter_mut().zip(p) {
             *t += v;
         }
     }
-    total
+}
+
+/// Adds the moments `[Σ w·x ; Σ w·x²]` per channel of `x` (`[rows, C]`, each row counted with
+/// its weight, or once) to `total` (`[2·C]`), as [`bn_frame`] sums them.
+pub(crate) fn add_moments(total: &mut [f64], x: &[f32], c: usize, rows: Option<RowWeights>) {
+    assert_rows("add_moments", x.len(), c);
+    add_block_sums(total, x, c, |first, block| block_moments(block, c, first, rows));
 }
 
 /// One block's weighted sums `[Σ w·x ; Σ w·x²]` per channel (f32 within the block), the rows
@@ -144,7 +152,8 @@ pub fn bn_frame(x: &[f32], c: usize, rows: Option<RowWeights>, gamma: &[f32], be
     let n_rows = x.len() / c;
     let total = rows.map_or(n_rows, |r| r.total) as f64;
     // f32 sums within a block (≤ BLOCK_ROWS rows), f64 across blocks.
-    let sums = block_sums(x, c, |first, block| block_moments(block, c, first, rows));
+    let mut sums = vec![0.0f64; 2 * c];
+    add_moments(&mut sums, x, c, rows);
     frame_from_sums(&sums, c, total, gamma, beta, eps)
 }
 
@@ -268,12 +277,36 @@ pub fn bn_backward(
         gamma.len() >= c && frame.rstd.len() >= c,
         "bn_backward: fewer than {c} channel parameters"
     );
+    let (dbeta, dgamma) = bn_grad_sums(gy, x, c, frame, relu);
+    let dx = bn_input_grad(gy, x, c, rows, gamma, frame, relu, (&dbeta, &dgamma));
+    (dx, dgamma, dbeta)
+}
+
+/// The input gradient of a training-mode batch norm (+ ReLU) from its sums `(dβ, dγ)` over the
+/// whole batch ([`bn_grad_sums`]), for the rows `x` with output gradient `gy`: the rows may be
+/// one window of the batch (`rows`' weights then start at the window's first row).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn bn_input_grad(
+    gy: &[f32],
+    x: &[f32],
+    c: usize,
+    rows: Option<RowWeights>,
+    gamma: &[f32],
+    frame: &BnFrame,
+    relu: bool,
+    (dbeta, dgamma): (&[f32], &[f32]),
+) -> Vec<f32> {
     let n_rows = x.len() / c;
     let total = rows.map_or(n_rows, |r| r.total).max(1) as f32;
     let coef: Vec<f32> = (0..c).map(|ch| gamma[ch] * frame.rstd[ch]).collect();
-    let (dbeta, dgamma) = bn_grad_sums(gy, x, c, frame, relu);
+    assert_rows("bn_input_grad", x.len(), c);
+    assert_eq!(
+        gy.len(),
+        x.len(),
+        "bn_input_grad: the gradient and the input differ in length"
+    );
     // SAFETY: `grad_input_row` writes every element of each whole row `dr`.
-    let dx = unsafe {
+    unsafe {
         fill_blocks(x.len(), c, |first, dblock| {
             let xb = &x[first * c..first * c + dblock.len()];
             let gb = &gy[first * c..first * c + dblock.len()];
@@ -284,17 +317,37 @@ pub fn bn_backward(
                 .enumerate()
             {
                 let share = rows.map_or(1.0, |r| r.weights[first + i]) / total;
-                with_relu!(relu, R => grad_input_row::<R>(gr, xr, frame, share, (&coef, &dbeta, &dgamma), dr));
+                with_relu!(relu, R => grad_input_row::<R>(gr, xr, frame, share, (&coef, dbeta, dgamma), dr));
             }
         })
-    };
-    (dx, dgamma, dbeta)
+    }
 }
 
 /// `(dβ, dγ) = (Σ g, Σ g·x̂)` per channel of a training-mode batch norm (+ ReLU), `g` being the
 /// gradient before the ReLU.
 pub(crate) fn bn_grad_sums(gy: &[f32], x: &[f32], c: usize, frame: &BnFrame, relu: bool) -> (Vec<f32>, Vec<f32>) {
-    let sums = block_sums(gy, c, |first, gb| {
+    let mut sums = vec![0.0f64; 2 * c];
+    add_grad_sums(&mut sums, gy, x, c, frame, relu);
+    grad_sums_f32(&sums, c)
+}
+
+/// `(dβ, dγ)` in f32 from their f64 sums `[Σ g ; Σ g·x̂]`.
+pub(crate) fn grad_sums_f32(sums: &[f64], c: usize) -> (Vec<f32>, Vec<f32>) {
+    let dbeta: Vec<f32> = sums[..c].iter().map(|&v| v as f32).collect();
+    let dgamma: Vec<f32> = sums[c..2 * c].iter().map(|&v| v as f32).collect();
+    (dbeta, dgamma)
+}
+
+/// Adds `[Σ g ; Σ g·x̂]` per channel of the rows `x` with output gradient `gy` to `total`, as
+/// [`bn_grad_sums`] sums them.
+pub(crate) fn add_grad_sums(total: &mut [f64], gy: &[f32], x: &[f32], c: usize, frame: &BnFrame, relu: bool) {
+    assert_rows("add_grad_sums", x.len(), c);
+    assert_eq!(
+        gy.len(),
+        x.len(),
+        "add_grad_sums: the gradient and the input differ in length"
+    );
+    add_block_sums(total, gy, c, |first, gb| {
         let xb = &x[first * c..first * c + gb.len()];
         let (mut sg, mut sgx) = (vec![0.0f32; c], vec![0.0f32; c]);
         for (gr, xr) in gb.chunks_exact(c).zip(xb.chunks_exact(c)) {
@@ -302,9 +355,6 @@ pub(crate) fn bn_grad_sums(gy: &[f32], x: &[f32], c: usize, frame: &BnFrame, rel
         }
         sg.iter().chain(&sgx).map(|&v| f64::from(v)).collect()
     });
-    let dbeta: Vec<f32> = sums[..c].iter().map(|&v| v as f32).collect();
-    let dgamma: Vec<f32> = sums[c..].iter().map(|&v| v as f32).collect();
-    (dbeta, dgamma)
 }
 
 /// The gradient before the ReLU: `g` where the pre-activation `v·a + b` is positive (or

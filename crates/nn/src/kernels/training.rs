@@ -16,11 +16,17 @@ use std::mem::MaybeUninit;
 
 use rayon::prelude::*;
 
-use super::{Act, BLOCK_ROWS, assert_rows, block_sums, fill_blocks, select};
+use super::{Act, BLOCK_ROWS, add_block_sums, assert_rows, fill_blocks, select};
 
 /// Rows per block of a reduction over rows through a product (`xᵀ·g`). Fixed, so the partial
 /// products and the order they are added in are too.
 const PRODUCT_BLOCK_ROWS: usize = 2048;
+
+/// A window of rows whose length is a multiple of this starts a new block of every reduction
+/// over rows (batch-norm sums, `xᵀ·g`), so reductions accumulated window by window give the
+/// bits of one pass over all rows.
+pub const REDUCTION_ALIGN: usize = PRODUCT_BLOCK_ROWS;
+const _: () = assert!(REDUCTION_ALIGN.is_multiple_of(BLOCK_ROWS));
 
 /// `g ⊙ act'(y)`: the gradient before the activation (`gy` itself when there is none).
 pub fn act_backward(gy: &[f32], y: &[f32], c: usize, act: Act) -> Vec<f32> {
@@ -49,8 +55,16 @@ pub fn act_backward(gy: &[f32], y: &[f32], c: usize, act: Act) -> Vec<f32> {
 /// Per-column sums of `g` (`[rows, C]`): f32 within a block of rows, f64 across blocks, in block
 /// order.
 pub fn column_sums(g: &[f32], c: usize) -> Vec<f32> {
+    let mut sums = vec![0.0f64; 2 * c];
+    add_column_sums(&mut sums, g, c);
+    sums[..c].iter().map(|&v| v as f32).collect()
+}
+
+/// Adds [`column_sums`]' f64 sums of `g`'s rows to `total[..c]` (`total` is `[2·C]`; the second
+/// half stays 0), in block order.
+pub fn add_column_sums(total: &mut [f64], g: &[f32], c: usize) {
     assert_rows("column_sums", g.len(), c);
-    let sums = block_sums(g, c, |_, block| {
+    add_block_sums(total, g, c, |_, block| {
         let mut s = vec![0.0f32; c];
         for row in block.chunks_exact(c) {
             for (s, &v) in s.iter_mut().zip(row) {
@@ -62,7 +76,6 @@ pub fn column_sums(g: &[f32], c: usize) -> Vec<f32> {
             .chain(std::iter::repeat_n(0.0, c))
             .collect()
     });
-    sums[..c].iter().map(|&v| v as f32).collect()
 }
 
 /// One product `dst (m×n) = lhs (m×k) · rhs (k×n)` on this thread, overwriting `dst`. Each
@@ -141,8 +154,17 @@ pub fn matmul_rhs_transposed(g: &[f32], w: &[f32], m: usize, n: usize, k: usize)
 /// `xᵀ · g` for `x`: `[m, k]`, `g`: `[m, n]`: the weight gradient of `x·w` (`[k, n]`). The sum
 /// over rows runs over fixed blocks of rows in parallel, added in block order.
 pub fn matmul_lhs_transposed(x: &[f32], g: &[f32], m: usize, k: usize, n: usize) -> Vec<f32> {
+    let mut total = vec![0.0f32; k * n];
+    add_matmul_lhs_transposed(&mut total, x, g, m, k, n);
+    total
+}
+
+/// Adds `xᵀ · g` to `total` (`[k, n]`), block by block in block order: adding consecutive
+/// windows of rows (each a whole number of `REDUCTION_ALIGN` rows long but the last) one
+/// after another gives the bits of [`matmul_lhs_transposed`] over all the rows.
+pub fn add_matmul_lhs_transposed(total: &mut [f32], x: &[f32], g: &[f32], m: usize, k: usize, n: usize) {
     assert!(
-        x.len() == m * k && g.len() == m * n,
+        x.len() == m * k && g.len() == m * n && total.len() == k * n,
         "matmul_lhs_transposed: sizes disagree"
     );
     let parts: Vec<Vec<f32>> = (0..m.div_ceil(PRODUCT_BLOCK_ROWS))
@@ -163,13 +185,11 @@ pub fn matmul_lhs_transposed(x: &[f32], g: &[f32], m: usize, k: usize, n: usize)
             }
         })
         .collect();
-    let mut total = vec![0.0f32; k * n];
     for part in parts {
         for (t, v) in total.iter_mut().zip(part) {
             *t += v;
         }
     }
-    total
 }
 
 /// The inverse of an index list: for each of `rows` targets, the positions that point at it, in

@@ -13,6 +13,8 @@ use super::fused_train::{gather_combine_train_flex, slot_weighted_sum_train_flex
 use super::grouping::SlotList;
 use super::init::Init;
 use super::layers::{PointInput, leaky_relu, linear};
+use super::recompute::Recompute;
+use super::windowed_cost::{cost_window, patch_to_patch_windowed, point_to_patch_windowed};
 use crate::kernels::Act;
 
 const SLOPE: f32 = 0.1;
@@ -85,10 +87,36 @@ impl CostVolume {
         k: usize,
         direct: bool,
     ) -> Tensor<2> {
-        let (f1, f2): (PointInput, PointInput) = (f1.into(), f2.into());
-        let (knn12_host, knn11_host) = (&knn12.host, &knn11.host);
-        let (knn12, knn11) = (knn12.index.clone(), knn11.index.clone());
+        self.forward_with(
+            xyz1,
+            xyz2,
+            (f1.into(), f2.into()),
+            (knn12, knn11),
+            k,
+            direct,
+            Recompute::Auto,
+        )
+    }
+
+    /// [`Self::forward`], choosing whether training runs the point-to-patch step in windows
+    /// that keep nothing of `[k·R1, C]` (`model::windowed_cost`; the same bits either way).
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_with(
+        &self,
+        xyz1: Tensor<2>,
+        xyz2: Tensor<2>,
+        (f1, f2): (PointInput, PointInput),
+        (knn12, knn11): (&SlotList, &SlotList),
+        k: usize,
+        direct: bool,
+        recompute: Recompute,
+    ) -> Tensor<2> {
+        let knn12_host = &knn12.host;
+        let knn12 = knn12.index.clone();
         let [r1, _] = xyz1.dims();
+        let widths: Vec<usize> = self.mlp.iter().map(|l| l.weight.shape().dims::<2>()[1]).collect();
+        // Windows of slot rows in training (`model::windowed_cost`), never for the direct form.
+        let window = cost_window(recompute, k * r1, &widths).filter(|_| !direct);
         let f = f1.width();
         let first = &self.mlp[0];
         let w = first.weight.val(); // [2F + 3, c0]
@@ -106,6 +134,20 @@ impl CostVolume {
                 u = u + b.val().reshape([1, c0]);
             }
             let v = f2.matmul(w.slice([f..2 * f, 0..c0])) + xyz2.clone().matmul(wx); // [R2, c0]
+            if let Some(window) = window
+                && let Some(cost) = point_to_patch_windowed(
+                    &self.mlp[1..],
+                    &self.weight_net1.layers,
+                    (&u, &v),
+                    (&xyz1, &xyz2),
+                    knn12_host,
+                    SLOPE,
+                    r1,
+                    window,
+                )
+            {
+                return self.patch_to_patch(xyz1, cost, knn11, k, Some(window));
+            }
             // [k·R1, c0]: LeakyReLU(v_j + u_i) over the slots, one fused operation in training.
             gather_combine_train_flex(&v, &u, knn12_host, 1.0, Act::Leaky(SLOPE)).unwrap_or_else(|| {
                 let h = v.select(0, knn12.clone()).reshape([k, r1, c0]) + u.reshape([1, r1, c0]); // [k, R1, c0]
@@ -121,7 +163,26 @@ impl CostVolume {
         let dir12 = (xyz2.select(0, knn12).reshape([k, r1, 3]) - xyz1.clone().reshape([1, r1, 3])).reshape([k * r1, 3]); // [k·R1, 3]
         let w1 = self.weight_net1.forward(dir12); // [k·R1, C]
         let cost = slot_weighted_sum_train_flex(&w1, &h, k, r1, None).unwrap_or_else(|| sum_slots(w1 * h, k, r1)); // [R1, C]
-        // Patch-to-patch: Σ_j WeightNet2(x1_j − x1_i) ⊙ cost_j over pc1 neighbours.
+        self.patch_to_patch(xyz1, cost, knn11, k, window)
+    }
+
+    /// Patch-to-patch: Σ_j WeightNet2(x1_j − x1_i) ⊙ cost_j over the pc1 neighbours `knn11`, in
+    /// windows of `window` slot rows in training when set.
+    fn patch_to_patch(
+        &self,
+        xyz1: Tensor<2>,
+        cost: Tensor<2>,
+        knn11: &SlotList,
+        k: usize,
+        window: Option<usize>,
+    ) -> Tensor<2> {
+        let [r1, _] = xyz1.dims();
+        let (knn11_host, knn11) = (&knn11.host, knn11.index.clone());
+        if let Some(window) = window
+            && let Some(out) = patch_to_patch_windowed(&self.weight_net2.layers, &cost, &xyz1, knn11_host, r1, window)
+        {
+            return out;
+        }
         let dir11 =
             (xyz1.clone().select(0, knn11.clone()).reshape([k, r1, 3]) - xyz1.reshape([1, r1, 3])).reshape([k * r1, 3]); // [k·R1, 3]
         let w2 = self.weight_net2.forward(dir11); // [k·R1, C]

@@ -112,8 +112,9 @@ impl SetConvScale {
         let h = if training {
             let per_point = xyz_feat.matmul(w.clone()); // [R, c0]
             let centre = xyz.matmul(w.slice([0..3, 0..c0])); // [R, c0]
-            if self.recomputes(recompute, g.pairs())
-                && let Some(y) = grouped_chain_recomputed(&self.first.bn, &self.mlp, &per_point, &centre, g, r)
+            if let Some(window) = self.recompute_plan(recompute, g.pairs())
+                && let Some(y) =
+                    grouped_chain_recomputed(&self.first.bn, &self.mlp, &per_point, &centre, g, (r, window))
             {
                 return self.post(y);
             }
@@ -159,13 +160,14 @@ impl SetConvScale {
         self.post(max_slots(h, k, r))
     }
 
-    /// Whether the grouped chain of `pairs` distinct pairs is recomputed in the backward pass.
-    fn recomputes(&self, mode: Recompute, pairs: usize) -> bool {
+    /// Whether the grouped chain of `pairs` distinct pairs is recomputed in the backward pass
+    /// (`Some`), and in windows of how many pairs (see [`Recompute::plan`]).
+    fn recompute_plan(&self, mode: Recompute, pairs: usize) -> Option<Option<usize>> {
         let widths: Vec<usize> = std::iter::once(&self.first)
             .chain(&self.mlp)
             .map(|l| l.linear.weight.shape().dims::<2>()[1])
             .collect();
-        mode.decide(pairs, &widths)
+        mode.plan(pairs, &widths)
     }
 
     fn post(&self, mut y: Tensor<2>) -> Tensor<2> {

@@ -1,5 +1,6 @@
 //! The networks of SPEC §2: CMFlow, CMFlow(T) (GRU on the second global feature) and RaFlow.
 
+mod chain_state;
 pub mod cost_volume;
 pub mod encoder;
 pub(crate) mod fused;
@@ -11,6 +12,8 @@ pub mod init;
 pub mod kabsch;
 pub mod layers;
 pub mod recompute;
+mod windowed_chain;
+mod windowed_cost;
 
 pub use cmflow_samples::PairPlace;
 pub use hidden::{HiddenCarry, HiddenSchedule};

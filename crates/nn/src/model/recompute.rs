@@ -13,7 +13,9 @@
 //! calls the same kernels the composed operations' backwards call, in the same order, so outputs
 //! and gradients are bit-identical to the composed chain (tested in `model::tests`). It costs one
 //! more forward of the chain; [`recompute_pays`] turns it on only where a scale's saved
-//! activations would be large.
+//! activations would be large. Where even one of the chain's `[U, C]` tensors would be large
+//! ([`windows_pay`]), the recomputed chain runs in windows of pairs (`model::windowed_chain`),
+//! the same bits again.
 
 use std::sync::Arc;
 
@@ -21,16 +23,18 @@ use burn::backend::Flex;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops};
-use burn::backend::flex::FlexTensor;
 use burn::nn::BatchNorm;
 use burn::prelude::*;
 
+use super::chain_state::{ChainGrads, ChainState, LayerParams};
 use super::fused::{contiguous_f32, flex};
 use super::fused_train::{autodiff_parts, record, slice};
 use super::grouping::Grouping;
 use super::layers::{ConvBnRelu, update_running_statistics};
-use crate::kernels::training::{self, PairIndex};
-use crate::kernels::{self, Act, BnFrame, RowWeights};
+pub use super::windowed_chain::{WINDOW_ABOVE_BYTES, WINDOW_PAIRS, windows_pay};
+use super::windowed_chain::{forward_windowed, gradients_windowed};
+use crate::kernels::training;
+use crate::kernels::{self, Act, BnFrame};
 
 /// Above this many bytes of saved activations in one scale's chain, the chain is recomputed in
 /// the backward pass instead. At batch 16 × 256 points no scale reaches it (the largest chain,
@@ -40,9 +44,11 @@ use crate::kernels::{self, Act, BnFrame, RowWeights};
 /// the second encoder's k = 16.
 pub const RECOMPUTE_ABOVE_BYTES: usize = 900 << 20;
 
-/// The environment variable that overrides [`recompute_pays`] for every scale: `always`,
-/// `never` or `auto` (the default). Outputs are the same bits either way; it is there to measure
-/// the time and memory of each choice.
+/// The environment variable that overrides [`recompute_pays`] and [`windows_pay`] for every
+/// scale and the cost volume: `always` (recompute every chain, in windows by size), `never`
+/// (compose everything), `windows` (every chain and the cost volume in windows) or `auto` (the
+/// default, by size). Outputs are the same bits every way; it is there to measure the time and
+/// memory of each choice.
 pub const RECOMPUTE_ENV: &str = "CMFLOW_RECOMPUTE";
 
 /// Whether the chain of a scale with `pairs` distinct pairs and layer widths `widths` would save
@@ -53,35 +59,59 @@ pub fn recompute_pays(pairs: usize, widths: &[usize]) -> bool {
 }
 
 /// Whether a training-mode scale recomputes its grouped chain in the backward pass instead of
-/// saving its activations; the results are the same bits either way.
+/// saving its activations, and whether it then runs in windows of pairs
+/// (`model::windowed_chain`); the results are the same bits every way.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Recompute {
-    /// Where the chain's saved activations would exceed [`RECOMPUTE_ABOVE_BYTES`], unless
-    /// [`RECOMPUTE_ENV`] says otherwise.
+    /// Where the chain's saved activations would exceed [`RECOMPUTE_ABOVE_BYTES`], in windows
+    /// where one of its tensors would exceed [`WINDOW_ABOVE_BYTES`], unless [`RECOMPUTE_ENV`]
+    /// says otherwise.
     Auto,
+    /// Every chain, in windows where [`WINDOW_ABOVE_BYTES`] says so.
     Always,
     Never,
+    /// Every chain, in windows of this many pairs (a multiple of
+    /// `kernels::training::REDUCTION_ALIGN`, 2048); `windows` in [`RECOMPUTE_ENV`] is
+    /// [`WINDOW_PAIRS`].
+    InWindows(usize),
 }
 
 impl Recompute {
-    /// `always`, `never` or `auto` (any case; empty is `auto`).
+    /// `always`, `never`, `windows` or `auto` (any case; empty is `auto`).
     pub fn parse(value: &str) -> Option<Self> {
         match value.trim().to_ascii_lowercase().as_str() {
             "always" => Some(Self::Always),
             "never" => Some(Self::Never),
+            "windows" => Some(Self::InWindows(WINDOW_PAIRS)),
             "auto" | "" => Some(Self::Auto),
             _ => None,
         }
     }
 
-    /// The decision for a chain of `pairs` distinct pairs and layer widths `widths`.
-    pub fn decide(self, pairs: usize, widths: &[usize]) -> bool {
+    /// `Auto` replaced by [`RECOMPUTE_ENV`]'s choice.
+    pub fn resolved(self) -> Self {
         match self {
-            Self::Always => true,
-            Self::Never => false,
+            Self::Auto => environment_choice(),
+            chosen => chosen,
+        }
+    }
+
+    /// Whether a chain of `pairs` distinct pairs and layer widths `widths` is recomputed.
+    pub fn decide(self, pairs: usize, widths: &[usize]) -> bool {
+        self.plan(pairs, widths).is_some()
+    }
+
+    /// `None` when the chain saves its activations, else `Some(window)`: recomputed, in
+    /// windows of that many pairs when `window` is set.
+    pub fn plan(self, pairs: usize, widths: &[usize]) -> Option<Option<usize>> {
+        let by_size = || windows_pay(pairs, widths).then_some(WINDOW_PAIRS);
+        match self {
+            Self::Always => Some(by_size()),
+            Self::Never => None,
+            Self::InWindows(window) => Some(Some(window)),
             Self::Auto => match environment_choice() {
-                Self::Auto => recompute_pays(pairs, widths),
-                forced => forced.decide(pairs, widths),
+                Self::Auto => recompute_pays(pairs, widths).then(by_size),
+                forced => forced.plan(pairs, widths),
             },
         }
     }
@@ -100,55 +130,11 @@ fn environment_choice() -> Recompute {
                 choice
             }
             None => {
-                tracing::warn!("{RECOMPUTE_ENV}={value:?} is not always, never or auto; recomputing by size");
+                tracing::warn!("{RECOMPUTE_ENV}={value:?} is not always, never, windows or auto; recomputing by size");
                 Recompute::Auto
             }
         }
     })
-}
-
-/// One batch norm of the chain, with the product in front of it (none for the first, whose
-/// input is the gather − centre).
-#[derive(Clone, Debug)]
-struct LayerParams {
-    /// `[c_in, c]`, row-major.
-    w: Option<Vec<f32>>,
-    c_in: usize,
-    c: usize,
-    gamma: Vec<f32>,
-    beta: Vec<f32>,
-    eps: f64,
-    /// ReLU after the batch norm.
-    relu: bool,
-}
-
-impl LayerParams {
-    /// Values in the packed parameter vector: `w` (if any), then γ, then β.
-    fn packed_len(&self) -> usize {
-        self.w.as_ref().map_or(0, Vec::len) + 2 * self.c
-    }
-}
-
-/// What the backward needs: the chain's two inputs and its parameters.
-#[derive(Clone, Debug)]
-struct ChainState {
-    per_point: FlexTensor,
-    centre: FlexTensor,
-    pairs: Arc<PairIndex>,
-    weights: Arc<[f32]>,
-    total: usize,
-    layers: Vec<LayerParams>,
-    /// ReLU after the max over slots.
-    max_relu: bool,
-}
-
-impl ChainState {
-    fn rows(&self) -> RowWeights<'_> {
-        RowWeights {
-            weights: &self.weights,
-            total: self.total,
-        }
-    }
 }
 
 /// One run of the chain's forward.
@@ -209,11 +195,15 @@ impl Backward<Flex, 3> for ChainBackward {
         let s = ops.state;
         let gy = contiguous_f32(grads.consume::<Flex>(&ops.node));
         let [pp, pq, pparams] = ops.parents;
+        let want_inputs = pp.is_some() || pq.is_some();
         let ChainGrads {
             per_point: dp,
             centre: dq,
             params: dparams,
-        } = chain_gradients(&s, slice(&gy), pp.is_some() || pq.is_some());
+        } = match &s.windowed {
+            Some(fwd) => gradients_windowed(&s, fwd, slice(&gy), want_inputs),
+            None => chain_gradients(&s, slice(&gy), want_inputs),
+        };
         let c0 = s.layers[0].c;
         if let (Some(node), Some(dp)) = (pp, dp) {
             grads.register::<Flex>(node.id, flex(dp, vec![s.pairs.inverse_j.rows(), c0]));
@@ -226,13 +216,6 @@ impl Backward<Flex, 3> for ChainBackward {
             grads.register::<Flex>(node.id, flex(dparams, vec![n]));
         }
     }
-}
-
-/// The chain's gradients: of its two inputs (when wanted) and of the packed parameters.
-struct ChainGrads {
-    per_point: Option<Vec<f32>>,
-    centre: Option<Vec<f32>>,
-    params: Vec<f32>,
 }
 
 /// The gradients from the output gradient `gy`: the chain is run again, then each step's
@@ -248,16 +231,8 @@ fn chain_gradients(s: &ChainState, gy: &[f32], want_inputs: bool) -> ChainGrads 
     let n = s.layers.len();
     let mut g = training::range_max_backward(gy, &max, &last, s.layers[n - 1].c, &pairs.inverse_i, s.max_relu);
     drop(last);
-    let offsets: Vec<usize> = s
-        .layers
-        .iter()
-        .scan(0, |at, l| {
-            let here = *at;
-            *at += l.packed_len();
-            Some(here)
-        })
-        .collect();
-    let mut dparams = vec![0.0f32; s.layers.iter().map(LayerParams::packed_len).sum()];
+    let offsets = s.packed_offsets();
+    let mut dparams = vec![0.0f32; s.packed_len()];
     for l in (0..n).rev() {
         let layer = &s.layers[l];
         let x = bn_inputs.pop().unwrap_or_default();
@@ -295,16 +270,17 @@ fn host_values(t: Tensor<1>) -> Vec<f32> {
 /// The training-mode grouped chain of a set conv scale — `first_bn` on the gather
 /// `per_point[j] − centre[i]` of grouping `g`'s pairs with ReLU, then the layers `mlp`, then
 /// the max over each of the `r` centres' slots (ReLU after it when `mlp` is not empty) — as one
-/// autodiff operation recomputed in the backward pass; the batch norms' running statistics are
-/// updated as the composed chain updates them. `None` off the autodiff flex backend or for
-/// tensors of another type, and the caller composes the chain.
+/// autodiff operation recomputed in the backward pass, in windows of `window` pairs when set;
+/// the batch norms' running statistics are updated as the composed chain updates them. `None`
+/// off the autodiff flex backend or for tensors of another type, and the caller composes the
+/// chain.
 pub(crate) fn grouped_chain_recomputed(
     first_bn: &BatchNorm,
     mlp: &[ConvBnRelu],
     per_point: &Tensor<2>,
     centre: &Tensor<2>,
     g: &Grouping,
-    r: usize,
+    (r, window): (usize, Option<usize>),
 ) -> Option<Tensor<2>> {
     let pairs = &g.host.pairs;
     let ranges = &pairs.inverse_i;
@@ -348,7 +324,7 @@ pub(crate) fn grouped_chain_recomputed(
     }
     let packed = Tensor::cat(packed_parts, 0);
     let params = autodiff_parts!(packed);
-    let state = ChainState {
+    let mut state = ChainState {
         per_point: contiguous_f32(pa.primitive().clone()),
         centre: contiguous_f32(qa.primitive().clone()),
         pairs: Arc::clone(pairs),
@@ -356,18 +332,30 @@ pub(crate) fn grouped_chain_recomputed(
         total: g.k * r,
         layers,
         max_relu: bns.len() > 1,
+        windowed: None,
     };
-    let pass = run_chain(&state, false);
+    let (frames, max) = match window {
+        Some(window) => {
+            let fwd = forward_windowed(&state, window);
+            let out = (fwd.frames.clone(), fwd.max.clone());
+            state.windowed = Some(fwd);
+            out
+        }
+        None => {
+            let pass = run_chain(&state, false);
+            (pass.frames, pass.max)
+        }
+    };
     let device = per_point.device();
-    for (bn, frame) in bns.iter().zip(&pass.frames) {
+    for (bn, frame) in bns.iter().zip(&frames) {
         let c = frame.mean.len();
         let stat = |v: &[f32]| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [1, c]), &device);
         update_running_statistics(bn, stat(&frame.mean), stat(&frame.var));
     }
     let y = if state.max_relu {
-        pass.max.iter().map(|&v| v.max(0.0)).collect()
+        max.iter().map(|&v| v.max(0.0)).collect()
     } else {
-        pass.max
+        max
     };
     let c_last = state.layers.last().map_or(c0, |l| l.c);
     let y = flex(y, vec![r, c_last]);

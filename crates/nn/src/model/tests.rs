@@ -666,46 +666,76 @@ fn fused_training_ops_equal_composed_burn_ops() {
     assert!(fused_train::gather_sub_train_flex(&plain, &plain, &g).is_none());
 }
 
+/// A set conv scale's training forward with recomputation `mode` on `n` seeded points grouped
+/// with `k` slots: the output, the input features' gradient, and per layer of `mlp` the weight,
+/// γ and β gradients and the running mean and variance.
+fn grouped_chain_results(n: usize, k: usize, mlp: &[usize], mode: encoder::Recompute) -> Vec<Vec<f32>> {
+    let dev = Device::flex().autodiff();
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let c_in = 4;
+    let (pts, g) = padded_grouping(&mut rng, n, k, &dev);
+    let xyz = crate::batch::tensor3(&[pts], &dev).reshape([n, 3]);
+    let scale = encoder::SetConvScale::new(&mut init::Init::new(40, &dev), c_in, mlp, &[6]);
+    let f = normal::<2>(41, [n, c_in], &dev).require_grad();
+    let xf = Tensor::cat(vec![xyz.clone(), f.clone()], 1);
+    let y = scale.forward_with(xyz, xf, &g, mode);
+    let grads = (y.clone() * normal::<2>(42, [n, 6], &dev)).sum().backward();
+    let mut all = vec![values(y), values(f.grad(&grads).unwrap())];
+    for l in std::iter::once(&scale.first).chain(&scale.mlp) {
+        all.push(values(l.linear.weight.grad(&grads).unwrap()));
+        all.push(values(l.bn.gamma.grad(&grads).unwrap()));
+        all.push(values(l.bn.beta.grad(&grads).unwrap()));
+        all.push(values(l.bn.running_mean.value_sync()));
+        all.push(values(l.bn.running_var.value_sync()));
+    }
+    all
+}
+
+/// Asserts two runs' tensors equal bit for bit, each finite and not all zero.
+fn assert_same_bits(what: &str, a: &[Vec<f32>], b: &[Vec<f32>]) {
+    assert_eq!(a.len(), b.len());
+    for (i, (a, b)) in a.iter().zip(b).enumerate() {
+        assert!(
+            a.iter().all(|v| v.is_finite()) && a.iter().any(|v| *v != 0.0),
+            "{what}, tensor {i}: {a:?} vs {b:?}"
+        );
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(a), bits(b), "{what}, tensor {i} differs");
+    }
+}
+
 #[test]
 fn recomputed_grouped_chain_is_bit_identical() {
     // The set conv's grouped chain recomputed in the backward pass against the composed
     // operations that save their activations: output, every gradient and the running
     // statistics, bit for bit, with one, two and three layers before the max.
     use encoder::Recompute;
-    let dev = Device::flex().autodiff();
-    let mut rng = ChaCha8Rng::seed_from_u64(31);
-    let (n, k, c_in) = (90, 8, 4);
-    let (pts, g) = padded_grouping(&mut rng, n, k, &dev);
-    let xyz = crate::batch::tensor3(&[pts], &dev).reshape([n, 3]);
     for mlp in [vec![16], vec![16, 8], vec![12, 16, 8]] {
-        let run = |mode: Recompute| {
-            let scale = encoder::SetConvScale::new(&mut init::Init::new(40, &dev), c_in, &mlp, &[6]);
-            let f = normal::<2>(41, [n, c_in], &dev).require_grad();
-            let xf = Tensor::cat(vec![xyz.clone(), f.clone()], 1);
-            let y = scale.forward_with(xyz.clone(), xf, &g, mode);
-            let grads = (y.clone() * normal::<2>(42, [n, 6], &dev)).sum().backward();
-            let mut all = vec![values(y), values(f.grad(&grads).unwrap())];
-            let layers = std::iter::once(&scale.first).chain(&scale.mlp);
-            for l in layers {
-                all.push(values(l.linear.weight.grad(&grads).unwrap()));
-                all.push(values(l.bn.gamma.grad(&grads).unwrap()));
-                all.push(values(l.bn.beta.grad(&grads).unwrap()));
-                all.push(values(l.bn.running_mean.value_sync()));
-                all.push(values(l.bn.running_var.value_sync()));
-            }
-            all
-        };
-        let (recomputed, composed) = (run(Recompute::Always), run(Recompute::Never));
-        assert_eq!(recomputed.len(), composed.len());
-        for (i, (a, b)) in recomputed.iter().zip(&composed).enumerate() {
-            assert!(
-                a.iter().all(|v| v.is_finite()) && a.iter().any(|v| *v != 0.0),
-                "mlp {mlp:?}, tensor {i}: {a:?} vs {b:?}"
-            );
-            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(a), bits(b), "mlp {mlp:?}, tensor {i} differs");
-        }
+        let recomputed = grouped_chain_results(90, 8, &mlp, Recompute::Always);
+        let composed = grouped_chain_results(90, 8, &mlp, Recompute::Never);
+        assert_same_bits(&format!("mlp {mlp:?}"), &recomputed, &composed);
     }
+}
+
+#[test]
+fn grouped_chain_in_windows_is_bit_identical() {
+    // The recomputed chain evaluated in windows of pairs (one pass per batch norm, centres'
+    // ranges straddling windows, a short last window) against the composed chain, bit for bit.
+    use encoder::Recompute;
+    let window = crate::kernels::training::REDUCTION_ALIGN;
+    let (n, k) = (400, 32);
+    for mlp in [vec![16], vec![12, 16, 8]] {
+        let composed = grouped_chain_results(n, k, &mlp, Recompute::Never);
+        let windowed = grouped_chain_results(n, k, &mlp, Recompute::InWindows(window));
+        assert_same_bits(&format!("mlp {mlp:?}, windows of {window}"), &windowed, &composed);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let (_, g) = padded_grouping(&mut rng, n, k, &Device::flex());
+    let pairs = g.pairs();
+    assert!(
+        pairs > 3 * window && pairs % window != 0,
+        "{pairs} pairs: want several windows and a short last one"
+    );
 }
 
 #[test]
@@ -722,4 +752,75 @@ fn recomputation_turns_on_only_for_large_chains() {
     assert_eq!(Recompute::parse(" auto"), Some(Recompute::Auto));
     assert_eq!(Recompute::parse("sometimes"), None);
     assert!(Recompute::Always.decide(0, &widths) && !Recompute::Never.decide(1 << 30, &widths));
+    assert_eq!(
+        Recompute::parse("windows"),
+        Some(Recompute::InWindows(recompute::WINDOW_PAIRS))
+    );
+    // Windows: the paper network's second encoder (512 channels first) at 16 × 4096, not at the
+    // paper's 16 × 256, and not the small network (64 channels at most) at 16 × 4096.
+    let paper = [512, 256, 64];
+    assert_eq!(
+        Recompute::Always.plan(32 * 16 * 4096, &paper),
+        Some(Some(recompute::WINDOW_PAIRS))
+    );
+    assert_eq!(Recompute::Always.plan(32 * 16 * 256, &paper), Some(None));
+    assert!(!recompute::windows_pay(32 * 16 * 4096, &widths));
+    assert_eq!(Recompute::InWindows(2048).plan(1, &widths), Some(Some(2048)));
+    assert_eq!(Recompute::Never.plan(1 << 30, &paper), None);
+}
+
+#[test]
+fn cost_volume_in_windows_is_bit_identical() {
+    // The point-to-patch step in windows of slot rows (a short last window, centres' slots in
+    // several windows) against the composed operations: the output, the features' gradients
+    // and every parameter's gradient, bit for bit.
+    use encoder::Recompute;
+    let dev = Device::flex().autodiff();
+    let window = crate::kernels::training::REDUCTION_ALIGN;
+    let (r1, r2, f, k) = (1000, 900, 6, 8);
+    assert!(k * r1 > 3 * window && (k * r1) % window != 0);
+    let knn = |rows: usize, salt: usize| -> Vec<u32> {
+        (0..r1 * k)
+            .map(|p| ((p * 131 + salt + p / k * 7) % rows) as u32)
+            .collect()
+    };
+    let knn12 = grouping::SlotList::new(&knn(r2, 3), k, r2, &dev);
+    let knn11 = grouping::SlotList::new(&knn(r1, 5), k, r1, &dev);
+    let run = |mode: Recompute| {
+        let cv = cost_volume::CostVolume::new(&mut init::Init::new(50, &dev), f, &[16, 12, 10], &[8, 8]);
+        let xyz1 = normal::<2>(51, [r1, 3], &dev);
+        let xyz2 = normal::<2>(52, [r2, 3], &dev);
+        let f1 = normal::<2>(53, [r1, f], &dev).require_grad();
+        let f2 = normal::<2>(54, [r2, f], &dev).require_grad();
+        let y = cv.forward_with(
+            xyz1,
+            xyz2,
+            (f1.clone().into(), f2.clone().into()),
+            (&knn12, &knn11),
+            k,
+            false,
+            mode,
+        );
+        let grads = (y.clone() * normal::<2>(55, [r1, 10], &dev)).sum().backward();
+        let mut all = vec![
+            values(y),
+            values(f1.grad(&grads).unwrap()),
+            values(f2.grad(&grads).unwrap()),
+        ];
+        let linears = cv
+            .mlp
+            .iter()
+            .chain(&cv.weight_net1.layers)
+            .chain(&cv.weight_net2.layers);
+        for l in linears {
+            all.push(values(l.weight.grad(&grads).unwrap()));
+            all.push(values(l.bias.as_ref().unwrap().grad(&grads).unwrap()));
+        }
+        all
+    };
+    assert_same_bits(
+        "cost volume",
+        &run(Recompute::InWindows(window)),
+        &run(Recompute::Never),
+    );
 }
