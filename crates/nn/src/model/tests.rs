@@ -767,6 +767,21 @@ fn recomputation_turns_on_only_for_large_chains() {
     assert!(!recompute::windows_pay(32 * 16 * 4096, &widths));
     assert_eq!(Recompute::InWindows(2048).plan(1, &widths), Some(Some(2048)));
     assert_eq!(Recompute::Never.plan(1 << 30, &paper), None);
+    // The paper network's cost volume (k = 8, widths 512): composed at 16 × 256, in windows at
+    // 4 × 4096 (saved activations past 900 MiB) and at 16 × 4096.
+    let cost = [512, 512, 512];
+    assert_eq!(windowed_cost::cost_window(Recompute::Auto, 8 * 16 * 256, &cost), None);
+    for points in [4 * 4096, 16 * 4096] {
+        assert_eq!(
+            windowed_cost::cost_window(Recompute::Auto, 8 * points, &cost),
+            Some(recompute::WINDOW_PAIRS)
+        );
+    }
+    assert_eq!(windowed_cost::cost_window(Recompute::Never, 1 << 30, &cost), None);
+    assert_eq!(
+        windowed_cost::cost_window(Recompute::InWindows(2048), 1, &cost),
+        Some(2048)
+    );
 }
 
 #[test]

@@ -27,7 +27,7 @@ use burn::prelude::*;
 
 use super::fused::{contiguous_f32, flex};
 use super::fused_train::{autodiff_parts, record, slice};
-use super::recompute::Recompute;
+use super::recompute::{Recompute, recompute_pays};
 use super::windowed_chain::{WINDOW_PAIRS, windows, windows_pay};
 use crate::kernels::training::{self, PairIndex, REDUCTION_ALIGN};
 use crate::kernels::windowed::{RowScatter, slot_product_window, slot_weighted_sum_window};
@@ -288,14 +288,18 @@ impl Backward<Flex, 2> for GatheredCostBackward {
     }
 }
 
-/// The window the point-to-patch step runs in under `mode`, for `rows` slot rows and layer
-/// widths `widths`: `None` (composed) unless it is forced or one `[rows, C]` tensor would
-/// exceed [`super::recompute::WINDOW_ABOVE_BYTES`].
+/// The window the cost volume's weighted sums run in under `mode`, for `rows` slot rows and the
+/// MLP's widths `widths`: `None` (composed) for `never`, and by size for `auto`: where the
+/// composed step would save more than [`super::recompute::RECOMPUTE_ABOVE_BYTES`] (the rule of
+/// the grouped chains; at the paper's 16 × 256 points it saves about 330 MiB and stays
+/// composed) or one `[rows, C]` tensor would pass [`super::recompute::WINDOW_ABOVE_BYTES`].
+/// The cost volume has no recomputation without windows, so `always` means windows.
 pub fn cost_window(mode: Recompute, rows: usize, widths: &[usize]) -> Option<usize> {
     match mode.resolved() {
         Recompute::Never => None,
         Recompute::InWindows(window) => Some(window),
-        Recompute::Auto | Recompute::Always => windows_pay(rows, widths).then_some(WINDOW_PAIRS),
+        Recompute::Always => Some(WINDOW_PAIRS),
+        Recompute::Auto => (recompute_pays(rows, widths) || windows_pay(rows, widths)).then_some(WINDOW_PAIRS),
     }
 }
 
