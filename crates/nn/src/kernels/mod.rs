@@ -267,16 +267,7 @@ pub fn bn_backward(
     frame: &BnFrame,
     relu: bool,
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    assert_rows("bn_backward", x.len(), c);
-    assert_eq!(
-        gy.len(),
-        x.len(),
-        "bn_backward: the output gradient and the input differ in length"
-    );
-    assert!(
-        gamma.len() >= c && frame.rstd.len() >= c,
-        "bn_backward: fewer than {c} channel parameters"
-    );
+    // Both steps check the sizes.
     let (dbeta, dgamma) = bn_grad_sums(gy, x, c, frame, relu);
     let dx = bn_input_grad(gy, x, c, rows, gamma, frame, relu, (&dbeta, &dgamma));
     (dx, dgamma, dbeta)
@@ -296,15 +287,19 @@ pub(crate) fn bn_input_grad(
     relu: bool,
     (dbeta, dgamma): (&[f32], &[f32]),
 ) -> Vec<f32> {
-    let n_rows = x.len() / c;
-    let total = rows.map_or(n_rows, |r| r.total).max(1) as f32;
-    let coef: Vec<f32> = (0..c).map(|ch| gamma[ch] * frame.rstd[ch]).collect();
-    assert_rows("bn_input_grad", x.len(), c);
+    assert_rows("bn_backward", x.len(), c);
     assert_eq!(
         gy.len(),
         x.len(),
-        "bn_input_grad: the gradient and the input differ in length"
+        "bn_backward: the output gradient and the input differ in length"
     );
+    assert!(
+        gamma.len() >= c && frame.rstd.len() >= c && dbeta.len() >= c && dgamma.len() >= c,
+        "bn_backward: fewer than {c} channel parameters"
+    );
+    let n_rows = x.len() / c;
+    let total = rows.map_or(n_rows, |r| r.total).max(1) as f32;
+    let coef: Vec<f32> = (0..c).map(|ch| gamma[ch] * frame.rstd[ch]).collect();
     // SAFETY: `grad_input_row` writes every element of each whole row `dr`.
     unsafe {
         fill_blocks(x.len(), c, |first, dblock| {
