@@ -450,6 +450,23 @@ pub fn matmul(x: &[f32], w: &[f32], m: usize, k: usize, n: usize, b: Option<&[f3
     let mut y: Vec<f32> = Vec::with_capacity(m * n);
     if k == 0 {
         y.resize(m * n, 0.0);
+    } else if m * n * k < 192 * 192 * 192 && m >= 2 * BLOCK_ROWS {
+        // Too small for gemm's own threads, but many rows (the study's per-point products):
+        // blocks of rows in parallel instead of the whole product on the calling thread. A row's
+        // result does not depend on the rows beside it (`a_products_rows_do_not_depend_on_its_other_rows`).
+        // SAFETY: each block of whole rows of `n` values is written in full by one product
+        // (`gemm_serial` overwrites its destination); `x`'s rows `first..first + rows` and all
+        // of `w` are in bounds (sizes asserted above).
+        let mut y = unsafe {
+            fill_blocks(m * n, n, |first, out| {
+                let rows = out.len() / n;
+                let lhs = (x.as_ptr().add(first * k), 1, k as isize);
+                let rhs = (w.as_ptr(), 1, n as isize);
+                training::gemm_serial(rows, n, k, out.as_mut_ptr().cast::<f32>(), lhs, rhs);
+            })
+        };
+        bias_act_in_place(&mut y, n, b, act);
+        return y;
     } else if m * n > 0 {
         let parallelism = if m * n * k >= 192 * 192 * 192 {
             gemm::Parallelism::Rayon(0)
@@ -517,6 +534,39 @@ pub fn gather_max(x: &[f32], c: usize, slots: &[u32], k: usize, relu: bool) -> V
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_products_rows_do_not_depend_on_its_other_rows() {
+        // The windowed chains and the parallel small products compute a product's rows in
+        // blocks; they rely on each row's result being the bits of the whole product's row
+        // (gemm's blocking of the inner dimension does not depend on the number of rows).
+        for (m, k, n) in [
+            (4096, 35, 16),
+            (4096, 160, 64),
+            (1500, 67, 64),
+            (2048, 512, 256),
+            (8192, 771, 64),
+        ] {
+            let mut s = 7u64;
+            let mut draw = || {
+                s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((s >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+            };
+            let x: Vec<f32> = (0..m * k).map(|_| draw()).collect();
+            let w: Vec<f32> = (0..k * n).map(|_| draw()).collect();
+            let whole = matmul(&x, &w, m, k, n, None, Act::None);
+            let mut rows = Vec::with_capacity(m * n);
+            for a in (0..m).step_by(300) {
+                let b = (a + 300).min(m);
+                rows.extend(matmul(&x[a * k..b * k], &w, b - a, k, n, None, Act::None));
+            }
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert!(
+                bits(&whole) == bits(&rows),
+                "{m}×{k}×{n}: rows depend on the product's size"
+            );
+        }
+    }
 
     #[test]
     #[should_panic(expected = "not whole rows")]

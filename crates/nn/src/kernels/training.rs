@@ -85,7 +85,7 @@ pub fn add_column_sums(total: &mut [f64], g: &[f32], c: usize) {
 /// # Safety
 /// Every element `(i, l)` of `lhs` at `lhs + i·rs + l·cs` (and likewise for `rhs`) must be in
 /// bounds, and `dst` must hold `m` rows of stride `n`.
-unsafe fn gemm_serial(
+pub(super) unsafe fn gemm_serial(
     m: usize,
     n: usize,
     k: usize,
