@@ -117,6 +117,18 @@ impl Recompute {
     }
 }
 
+/// Says once per process that training runs some operations in windows of rows (slower, the
+/// same results), and how to turn it off.
+pub(super) fn note_windows() {
+    static NOTED: std::sync::Once = std::sync::Once::new();
+    NOTED.call_once(|| {
+        tracing::info!(
+            "large clouds: the largest set-conv chains and cost-volume sums run in windows of {WINDOW_PAIRS} rows \
+             to bound memory (the same results, more time; {RECOMPUTE_ENV}=never turns it off)"
+        );
+    });
+}
+
 /// [`RECOMPUTE_ENV`]'s choice, read once; an unknown value is logged and ignored.
 fn environment_choice() -> Recompute {
     static CHOICE: std::sync::OnceLock<Recompute> = std::sync::OnceLock::new();
@@ -336,6 +348,7 @@ pub(crate) fn grouped_chain_recomputed(
     };
     let (frames, max) = match window {
         Some(window) => {
+            note_windows();
             let fwd = forward_windowed(&state, window);
             let out = (fwd.frames.clone(), fwd.max.clone());
             state.windowed = Some(fwd);

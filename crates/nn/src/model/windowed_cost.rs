@@ -27,7 +27,7 @@ use burn::prelude::*;
 
 use super::fused::{contiguous_f32, flex};
 use super::fused_train::{autodiff_parts, record, slice};
-use super::recompute::{Recompute, recompute_pays};
+use super::recompute::{Recompute, note_windows, recompute_pays};
 use super::windowed_chain::{WINDOW_PAIRS, windows, windows_pay};
 use crate::kernels::training::{self, PairIndex, REDUCTION_ALIGN};
 use crate::kernels::windowed::{RowScatter, slot_product_window, slot_weighted_sum_window};
@@ -408,6 +408,7 @@ pub(super) fn point_to_patch_windowed(
         r,
         window,
     };
+    note_windows();
     let cost = flex(state.forward(), vec![r, c]);
     Some(record(
         CostBackward,
@@ -451,6 +452,7 @@ pub(super) fn patch_to_patch_windowed(
         r,
         window,
     };
+    note_windows();
     let out = flex(state.forward(), vec![r, c]);
     Some(record(GatheredCostBackward, [xa.node(), params.node()], out, |_| state))
 }
