@@ -136,6 +136,9 @@ pub(super) fn gradients_windowed(s: &ChainState, fwd: &WindowedForward, gy: &[f3
     });
     // p = n − 1, …, 0: layer p's sums; p = −1 (None): the inputs.
     for p in (0..n).rev().map(Some).chain(std::iter::once(None)) {
+        if p.is_none() && scatter.is_none() {
+            break; // the inputs' pass, with no input wanting a gradient
+        }
         let above = p.map_or(0, |p| p + 1); // layers whose backward runs in this pass: above..n
         let mut acc = p.map(|p| vec![0.0f64; 2 * s.layers[p].c]);
         let mut dw = s
