@@ -98,8 +98,9 @@ impl CostVolume {
         )
     }
 
-    /// [`Self::forward`], choosing whether training runs the point-to-patch step in windows
-    /// that keep nothing of `[k·R1, C]` (`model::windowed_cost`; the same bits either way).
+    /// [`Self::forward`], choosing whether training runs the point-to-patch and patch-to-patch
+    /// sums in windows that keep nothing of `[k·R1, C]` (`model::windowed_cost`; the same bits
+    /// either way).
     #[allow(clippy::too_many_arguments)]
     pub fn forward_with(
         &self,
