@@ -22,9 +22,11 @@ pub struct Args {
     /// Use this sample store instead of the plan's.
     #[arg(long)]
     store: Option<PathBuf>,
-    /// Train this many runs at the same time (one training keeps about 1.2 of 2 cores busy;
-    /// 2 on a 2-core machine finishes a study sooner with the same numbers). With more than
-    /// one, each epoch prints one line and there are no progress bars.
+    /// Train this many runs at the same time, with the same numbers as one at a time. One
+    /// training keeps about 1.7 of 2 cores busy, so on 2 cores `--jobs 2` is no faster
+    /// (measured: 53–57 s a parallel epoch against 23–27 s alone); it pays with more cores
+    /// than one training uses. With more than one, each epoch prints one line and there are
+    /// no progress bars.
     #[arg(long, default_value_t = 1)]
     jobs: usize,
     /// Pre-registered findings (TOML, e.g. `studies/paper-findings.toml`): the report ends with
