@@ -3,7 +3,8 @@
 //! order), an interrupted training continues from its last epoch (`cmflow_nn::train`
 //! resume), so a killed study rerun with the same command ends with the same numbers as an
 //! uninterrupted one (CPU). Runs are independent and each is deterministic, so running two
-//! at once (one training keeps about 1.2 of 2 cores busy) changes no number.
+//! at once changes no number (it pays only with more cores than one training keeps busy,
+//! about 1.7 since the training-speed work).
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
